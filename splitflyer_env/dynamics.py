@@ -1,0 +1,355 @@
+"""Rigid-body dynamics of a multi-propeller body, batched over worlds, compiled with numba.
+
+One implementation serves every batch size: the per-world functions below are plain scalar code,
+and :func:`step_worlds` loops over worlds inside compiled code (a serial and a ``prange`` build of
+the *same* function; results are identical because worlds never interact).
+
+State of one world (``STATE_DIM + n_rotors`` floats)::
+
+    [0:3]   p       position of the CoM, world frame (z up), m
+    [3:6]   v       velocity of the CoM, world frame, m/s
+    [6:10]  q       attitude quaternion (w, x, y, z), body -> world
+    [10:13] Omega   body angular velocity, body frame, rad/s
+    [13:]   f       thrust of each motor (first-order lag state), N
+
+Forces and torques (paper, "Translational dynamics" and "Attitude dynamics"), per propeller i:
+
+* thrust ``f_i e_3`` (times the optional ground-effect factor),
+* reaction torque ``delta_i c f_i e_3``,
+* rotor drag ``f_d,i = -diag(D_h, D_h, D_v) v_i`` from the *instantaneous* local air velocity
+  ``v_i = R^T (p_dot - wind) + Omega x l_i``, applied at ``l_i`` (so it also makes a torque),
+
+plus gravity, an external world-frame force and torque (disturbance hook), and penalty ground
+contact at the feet. Euler's equations use the full inertia matrix including the gyroscopic term.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+import numba as nb
+import numpy as np
+
+STATE_DIM = 13
+P, V, Q, W, F = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), 13
+
+# Packed per-world parameter row (wp[w, :]): scalars, then inertia, its inverse, rotors.
+WP_MASS, WP_C, WP_DH, WP_DV, WP_TAU, WP_FMAX = 0, 1, 2, 3, 4, 5
+WP_I = 6  # 9 entries, row-major
+WP_IINV = 15  # 9 entries
+WP_ROTORS = 24  # per rotor: lx, ly, lz, delta
+
+
+def wp_size(n_rotors: int) -> int:
+    return WP_ROTORS + 4 * n_rotors
+
+
+# Global settings row (gp[:]).
+GP_DT, GP_G, GP_KC, GP_BC, GP_MU, GP_VEPS, GP_GROUND, GP_GE, GP_PROPR, GP_PACCEL, GP_REACH, GP_CRASH = range(12)
+GP_SIZE = 12  # GP_REACH: largest distance of a foot from the CoM (skip contact when higher)
+# Per-world diagnostics row (diag[w, :]): time (s), impact speed of the last call (m/s),
+# released from the platform (latched 0/1), crashed (latched 0/1).
+DG_TIME, DG_IMPACT, DG_RELEASED, DG_CRASHED, DG_SIZE = 0, 1, 2, 3, 4
+# Per-world exogenous inputs (ext[w, :]): wind (3), external force (3), external torque (3).
+EXT_WIND, EXT_FORCE, EXT_TORQUE, EXT_SIZE = 0, 3, 6, 9
+# Per-world launch-platform row (plat[w, :]): on (1/0), current rate, target rate, rad/s.
+PL_ON, PL_RATE, PL_TARGET, PL_SIZE = 0, 1, 2, 3
+
+# Status bits returned per world by step_worlds.
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+STATUS_RELEASED = 2  # left the launch platform during this call
+
+_jit = nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+
+
+@_jit
+def _rot(qw, qx, qy, qz, R):
+    """Body->world rotation matrix of a (possibly slightly non-unit) quaternion.
+
+    Scaling the products by 2/|q|^2 equals normalising q first, with one division.
+    """
+    s = 2.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
+    R[0, 0] = 1.0 - s * (qy * qy + qz * qz)
+    R[0, 1] = s * (qx * qy - qw * qz)
+    R[0, 2] = s * (qx * qz + qw * qy)
+    R[1, 0] = s * (qx * qy + qw * qz)
+    R[1, 1] = 1.0 - s * (qx * qx + qz * qz)
+    R[1, 2] = s * (qy * qz - qw * qx)
+    R[2, 0] = s * (qx * qz - qw * qy)
+    R[2, 1] = s * (qy * qz + qw * qx)
+    R[2, 2] = 1.0 - s * (qx * qx + qy * qy)
+
+
+@_jit
+def rotor_wrench(x, wp, gp, ext, R, out):
+    """Total propeller force and torque in the body frame: out[0:3] force, out[3:6] torque.
+
+    Thrust, reaction torque and rotor drag of every propeller from its instantaneous local air
+    velocity; ``R`` must hold the rotation of ``x``. Exposed so tests can check it against the
+    paper's cycle-averaged forms.
+    """
+    c = wp[WP_C]
+    dh = wp[WP_DH]
+    dv = wp[WP_DV]
+    ge = gp[GP_GE]
+    prop_r = gp[GP_PROPR]
+    ax = x[3] - ext[EXT_WIND]
+    ay = x[4] - ext[EXT_WIND + 1]
+    az = x[5] - ext[EXT_WIND + 2]
+    # air-relative CoM velocity in the body frame, R^T (p_dot - wind)
+    vbx = R[0, 0] * ax + R[1, 0] * ay + R[2, 0] * az
+    vby = R[0, 1] * ax + R[1, 1] * ay + R[2, 1] * az
+    vbz = R[0, 2] * ax + R[1, 2] * ay + R[2, 2] * az
+    wx, wy, wz = x[10], x[11], x[12]
+    for k in range(6):
+        out[k] = 0.0
+    n = x.shape[0] - STATE_DIM
+    for i in range(n):
+        b = WP_ROTORS + 4 * i
+        lx, ly, lz, delta = wp[b], wp[b + 1], wp[b + 2], wp[b + 3]
+        f = x[STATE_DIM + i]
+        thrust = f
+        if ge > 0.0:
+            # ground effect (gym-pybullet-drones' Crazyflie fit): f (1 + k (R / 4h)^2), h >= R
+            hz = x[2] + R[2, 0] * lx + R[2, 1] * ly + R[2, 2] * lz
+            if hz < prop_r:
+                hz = prop_r
+            ratio = prop_r / (4.0 * hz)
+            thrust = f * (1.0 + ge * ratio * ratio)
+        # local air velocity at the propeller, v_i = R^T(p_dot - wind) + Omega x l_i
+        vix = vbx + (wy * lz - wz * ly)
+        viy = vby + (wz * lx - wx * lz)
+        viz = vbz + (wx * ly - wy * lx)
+        fx = -dh * vix
+        fy = -dh * viy
+        fz = thrust - dv * viz
+        out[0] += fx
+        out[1] += fy
+        out[2] += fz
+        # l_i x f_i + reaction torque delta_i c f_i e_3 (reaction follows the motor thrust state)
+        out[3] += ly * fz - lz * fy
+        out[4] += lz * fx - lx * fz
+        out[5] += lx * fy - ly * fx + delta * c * f
+
+
+@_jit
+def world_deriv(x, u, wp, gp, feet, ext, R, wrench, out):
+    """Time derivative of one world's state (layout in the module docstring).
+
+    ``R`` (3, 3) and ``wrench`` (6,) are scratch buffers.
+    """
+    _rot(x[6], x[7], x[8], x[9], R)
+    rotor_wrench(x, wp, gp, ext, R, wrench)
+    mass = wp[WP_MASS]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+
+    # world-frame force and torque from outside the propellers
+    Fw0 = R[0, 0] * wrench[0] + R[0, 1] * wrench[1] + R[0, 2] * wrench[2] + ext[EXT_FORCE]
+    Fw1 = R[1, 0] * wrench[0] + R[1, 1] * wrench[1] + R[1, 2] * wrench[2] + ext[EXT_FORCE + 1]
+    Fw2 = R[2, 0] * wrench[0] + R[2, 1] * wrench[1] + R[2, 2] * wrench[2] + ext[EXT_FORCE + 2] - mass * gp[GP_G]
+    Tw0, Tw1, Tw2 = ext[EXT_TORQUE], ext[EXT_TORQUE + 1], ext[EXT_TORQUE + 2]
+
+    if gp[GP_GROUND] > 0.0 and x[2] < gp[GP_REACH]:
+        k_c, b_c, mu, v_eps = gp[GP_KC], gp[GP_BC], gp[GP_MU], gp[GP_VEPS]
+        # world angular velocity, for foot velocities v + omega_w x r
+        ow0 = R[0, 0] * wx + R[0, 1] * wy + R[0, 2] * wz
+        ow1 = R[1, 0] * wx + R[1, 1] * wy + R[1, 2] * wz
+        ow2 = R[2, 0] * wx + R[2, 1] * wy + R[2, 2] * wz
+        for k in range(feet.shape[0]):
+            r2 = R[2, 0] * feet[k, 0] + R[2, 1] * feet[k, 1] + R[2, 2] * feet[k, 2]
+            depth = -(x[2] + r2)
+            if depth > 0.0:
+                r0 = R[0, 0] * feet[k, 0] + R[0, 1] * feet[k, 1] + R[0, 2] * feet[k, 2]
+                r1 = R[1, 0] * feet[k, 0] + R[1, 1] * feet[k, 1] + R[1, 2] * feet[k, 2]
+                v0 = x[3] + ow1 * r2 - ow2 * r1
+                v1 = x[4] + ow2 * r0 - ow0 * r2
+                v2 = x[5] + ow0 * r1 - ow1 * r0
+                fn = k_c * depth - b_c * v2
+                if fn < 0.0:
+                    fn = 0.0  # the floor pushes, never pulls
+                s = math.sqrt(v0 * v0 + v1 * v1 + v_eps * v_eps)
+                f0 = -mu * fn * v0 / s
+                f1 = -mu * fn * v1 / s
+                Fw0 += f0
+                Fw1 += f1
+                Fw2 += fn
+                Tw0 += r1 * fn - r2 * f1
+                Tw1 += r2 * f0 - r0 * fn
+                Tw2 += r0 * f1 - r1 * f0
+
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    inv_mass = 1.0 / mass
+    out[3] = Fw0 * inv_mass
+    out[4] = Fw1 * inv_mass
+    out[5] = Fw2 * inv_mass
+    # q_dot = 1/2 q (x) (0, Omega)
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    # body torque = propellers + R^T (external + contact); Euler: I Omega_dot = tau - Omega x I Omega
+    tb0 = wrench[3] + R[0, 0] * Tw0 + R[1, 0] * Tw1 + R[2, 0] * Tw2
+    tb1 = wrench[4] + R[0, 1] * Tw0 + R[1, 1] * Tw1 + R[2, 1] * Tw2
+    tb2 = wrench[5] + R[0, 2] * Tw0 + R[1, 2] * Tw1 + R[2, 2] * Tw2
+    I = WP_I
+    L0 = wp[I] * wx + wp[I + 1] * wy + wp[I + 2] * wz
+    L1 = wp[I + 3] * wx + wp[I + 4] * wy + wp[I + 5] * wz
+    L2 = wp[I + 6] * wx + wp[I + 7] * wy + wp[I + 8] * wz
+    e0 = tb0 - (wy * L2 - wz * L1)
+    e1 = tb1 - (wz * L0 - wx * L2)
+    e2 = tb2 - (wx * L1 - wy * L0)
+    J = WP_IINV
+    out[10] = wp[J] * e0 + wp[J + 1] * e1 + wp[J + 2] * e2
+    out[11] = wp[J + 3] * e0 + wp[J + 4] * e1 + wp[J + 5] * e2
+    out[12] = wp[J + 6] * e0 + wp[J + 7] * e1 + wp[J + 8] * e2
+    # first-order motors with thrust saturation of the command
+    inv_tau = 1.0 / wp[WP_TAU]
+    fmax = wp[WP_FMAX]
+    for i in range(x.shape[0] - STATE_DIM):
+        cmd = min(max(u[i], 0.0), fmax)
+        out[STATE_DIM + i] = (cmd - x[STATE_DIM + i]) * inv_tau
+
+
+@_jit
+def _platform_substep(xw, uw, wp, gp, pl):
+    """One step on the spinning launch platform: held upright and still, spun about z_w.
+
+    The motorised platform drives its rate towards the target at a bounded angular acceleration;
+    the robot is clamped to it (position and tilt fixed, yaw rate = platform rate). Motors follow
+    their command (exact solution of the first-order lag over dt).
+    """
+    dt = gp[GP_DT]
+    step = gp[GP_PACCEL] * dt
+    err = min(max(pl[PL_TARGET] - pl[PL_RATE], -step), step)
+    pl[PL_RATE] += err
+    rate = pl[PL_RATE]
+    # yaw-only attitude advanced by rate * dt
+    psi = 2.0 * math.atan2(xw[9], xw[6]) + rate * dt
+    xw[6] = math.cos(0.5 * psi)
+    xw[7] = 0.0
+    xw[8] = 0.0
+    xw[9] = math.sin(0.5 * psi)
+    for j in range(3, 6):
+        xw[j] = 0.0
+    xw[10] = 0.0
+    xw[11] = 0.0
+    xw[12] = rate
+    a = 1.0 - math.exp(-dt / wp[WP_TAU])
+    fmax = wp[WP_FMAX]
+    for i in range(uw.shape[0]):
+        cmd = min(max(uw[i], 0.0), fmax)
+        xw[STATE_DIM + i] += (cmd - xw[STATE_DIM + i]) * a
+
+
+def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status):
+    """Advance every world ``n_steps`` fixed RK4 steps of ``gp[GP_DT]`` under a held command.
+
+    Returns -1 (and changes nothing) if any command is non-finite, else the number of worlds
+    whose state turned non-finite (each frozen at its last finite state, ``status`` bit set).
+    ``diag[w, DG_IMPACT]`` receives the largest downward foot speed seen while a foot touched the
+    ground; above ``gp[GP_CRASH]`` it latches ``DG_CRASHED``. A world on its launch platform is
+    released (latching ``DG_RELEASED``) when its total thrust exceeds its weight.
+    """
+    n_worlds = x.shape[0]
+    ns = x.shape[1]
+    for w in range(n_worlds):
+        for i in range(u.shape[1]):
+            if not math.isfinite(u[w, i]):
+                return -1
+    dt = gp[GP_DT]
+    ground = gp[GP_GROUND] > 0.0
+    for w in nb.prange(n_worlds):
+        status[w] = STATUS_OK
+        impact = 0.0
+        xw = x[w]
+        uw = u[w]
+        wpw = wp[w]
+        extw = ext[w]
+        k = np.empty((5, ns))
+        R = np.empty((3, 3))
+        wrench = np.empty(6)
+        k1, k2, k3, k4, tmp = k[0], k[1], k[2], k[3], k[4]
+        for _ in range(n_steps):
+            if plat[w, PL_ON] > 0.0:
+                _platform_substep(xw, uw, wpw, gp, plat[w])
+                thrust = 0.0
+                for i in range(ns - STATE_DIM):
+                    thrust += xw[STATE_DIM + i]
+                if thrust > wpw[WP_MASS] * gp[GP_G]:
+                    # lift-off: the platform lets go; the robot keeps its spin
+                    plat[w, PL_ON] = 0.0
+                    status[w] |= STATUS_RELEASED
+                    diag[w, DG_RELEASED] = 1.0
+                continue
+            world_deriv(xw, uw, wpw, gp, feet, extw, R, wrench, k1)
+            for j in range(ns):
+                tmp[j] = xw[j] + 0.5 * dt * k1[j]
+            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k2)
+            for j in range(ns):
+                tmp[j] = xw[j] + 0.5 * dt * k2[j]
+            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k3)
+            for j in range(ns):
+                tmp[j] = xw[j] + dt * k3[j]
+            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k4)
+            finite = True
+            for j in range(ns):
+                tmp[j] = xw[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                if not math.isfinite(tmp[j]):
+                    finite = False
+            if not finite:
+                status[w] |= STATUS_NONFINITE
+                break
+            qn = math.sqrt(tmp[6] ** 2 + tmp[7] ** 2 + tmp[8] ** 2 + tmp[9] ** 2)
+            for j in range(ns):
+                xw[j] = tmp[j]
+            for j in range(6, 10):
+                xw[j] /= qn
+            if ground and xw[2] < gp[GP_REACH]:
+                _rot(xw[6], xw[7], xw[8], xw[9], R)
+                for f in range(feet.shape[0]):
+                    r2 = R[2, 0] * feet[f, 0] + R[2, 1] * feet[f, 1] + R[2, 2] * feet[f, 2]
+                    if xw[2] + r2 < 0.0:
+                        r0 = R[0, 0] * feet[f, 0] + R[0, 1] * feet[f, 1] + R[0, 2] * feet[f, 2]
+                        r1 = R[1, 0] * feet[f, 0] + R[1, 1] * feet[f, 1] + R[1, 2] * feet[f, 2]
+                        ow0 = R[0, 0] * xw[10] + R[0, 1] * xw[11] + R[0, 2] * xw[12]
+                        ow1 = R[1, 0] * xw[10] + R[1, 1] * xw[11] + R[1, 2] * xw[12]
+                        vz = xw[5] + ow0 * r1 - ow1 * r0
+                        if -vz > impact:
+                            impact = -vz
+        diag[w, DG_TIME] += n_steps * dt
+        diag[w, DG_IMPACT] = impact
+        if impact > gp[GP_CRASH]:
+            diag[w, DG_CRASHED] = 1.0
+    n_bad = 0
+    for w in range(n_worlds):
+        if status[w] & STATUS_NONFINITE:
+            n_bad += 1
+    return n_bad
+
+
+def _clone(fn, name):
+    """A copy of ``fn`` under another name, so numba's on-disk cache keeps two builds apart."""
+    clone = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    clone.__qualname__ = name
+    clone.__doc__ = fn.__doc__
+    return clone
+
+
+step_worlds_serial = nb.njit(cache=True, nogil=True, error_model="numpy")(_clone(_step_worlds_impl, "step_worlds_serial"))
+step_worlds_parallel = nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")(
+    _clone(_step_worlds_impl, "step_worlds_parallel")
+)
+
+# Below this many worlds the thread start-up costs more than it saves.
+PARALLEL_MIN_WORLDS = 256
+
+
+def step_worlds(x, u, n_steps, wp, gp, feet, ext, plat, diag, status):
+    """Dispatch to the serial or parallel build of the same kernel by batch size."""
+    kernel = step_worlds_parallel if x.shape[0] >= PARALLEL_MIN_WORLDS else step_worlds_serial
+    return kernel(x, u, n_steps, wp, gp, feet, ext, plat, diag, status)

@@ -1,0 +1,365 @@
+"""Physical parameters of the SplitFlyer, in one place, each with its source.
+
+"Paper" is Bai, Tan & Chirarattananon, *SplitFlyer: a Modular Quadcopter that Disassembles
+into Two Flying Robots* (``shared/paper``); section names refer to it. Values the paper does not
+give carry their derivation or identification source on the line beside them.
+
+Conventions (SI units throughout):
+
+* Body frame of a bicopter: origin at its centre of mass, ``z_b`` along the thrust, the two
+  propellers at ``l_i = sigma_i * l * e_2`` (paper, Eq. drag_torque): propeller index 0 has
+  ``sigma = +1``, index 1 has ``sigma = -1``.
+* ``spin_dir`` is the paper's delta: +1 for Bicopter-CW (propellers 1, 3), -1 for Bicopter-CCW
+  (propellers 2, 4). The reaction torque of each propeller is ``delta * c * f`` about ``z_b``.
+* Rotor drag: ``drag_h`` and ``drag_v`` are **per propeller** (f_d,i = -diag(D_h, D_h, D_v) v_i).
+  Summed over the two propellers the yaw equilibrium is ``c m g = 2 D_h l^2 Omega_z*``; the paper's
+  Eq. (attitude_equilibrium) has no factor 2 because it reads D_h as the two-propeller sum. We use
+  the per-propeller convention everywhere (code, tests, ``omega_z_star``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GRAVITY = 9.81  # m/s^2, standard gravity (rounded as in the Crazyflie firmware)
+
+# Target relaxed-hover spin used to identify drag_h: paper, Fig. quadexpBidata2 ("Omega_z ~ 35 rad/s").
+PAPER_RELAXED_HOVER_SPIN = 35.0  # rad/s
+_C_CRAZYFLIE = 0.005964552  # m, crazyflie-firmware platform_defaults_cf2.h THRUST2TORQUE
+_MODULE_MASS = 0.0260  # kg, paper "SplitFlyer prototypes": bicopter total mass 26.0 g
+_ARM = 0.060  # m, paper "SplitFlyer prototypes": propellers 120 mm apart
+
+
+def _drag_h_for_spin(omega: float, c: float = _C_CRAZYFLIE, m: float = _MODULE_MASS) -> float:
+    """Per-propeller D_h that makes the two-propeller yaw equilibrium c m g = 2 D_h l^2 omega."""
+    return c * m * GRAVITY / (2.0 * _ARM**2 * omega)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if value <= 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+
+
+def _check_nonnegative(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if value < 0:
+        raise ValueError(f"{name} must be non-negative, got {value!r}")
+
+
+@dataclass(frozen=True)
+class BicopterParams:
+    """One two-propeller module (Bicopter-CW or Bicopter-CCW).
+
+    Attributes (SI units):
+        mass: kg.
+        arm_length: l, distance of each propeller from the centre of mass, m.
+        inertia: principal moments (I_xx, I_yy, I_zz) about the body axes, kg m^2.
+        torque_coeff: c, reaction-torque / thrust ratio of a propeller, m.
+        drag_h: horizontal linear rotor-drag coefficient per propeller, N s/m.
+        drag_v: vertical (axial) linear rotor-drag coefficient per propeller, N s/m.
+        motor_tau: first-order time constant from thrust command to thrust, s.
+        max_thrust: saturation of each motor's thrust, N.
+        spin_dir: delta, +1 for Bicopter-CW, -1 for Bicopter-CCW.
+        prop_radius: propeller radius (used by the ground-effect model), m.
+        foot_radius, foot_depth: the four contact feet sit at radius ``foot_radius`` in the
+            body x-y plane at 45, 135, 225, 315 deg and ``foot_depth`` below the CoM, m.
+        gravity: m/s^2.
+    """
+
+    mass: float = _MODULE_MASS  # paper "SplitFlyer prototypes": 26.0 g
+    arm_length: float = _ARM  # paper "SplitFlyer prototypes": propellers 120 mm apart
+    inertia: tuple[float, float, float] = (6.0e-5, 5.5e-5, 11.3e-5)  # paper: 6.0/5.5/11.3e4 g mm^2 (CAD)
+    torque_coeff: float = _C_CRAZYFLIE  # crazyflie-firmware THRUST2TORQUE (not in the paper)
+    drag_h: float = field(default_factory=lambda: _drag_h_for_spin(PAPER_RELAXED_HOVER_SPIN))  # identified: Omega_z* = 35 rad/s
+    drag_v: float = 0.020  # calibrated: paper's Eq. condition with its ~1 s xi lag needs l^2 D_v > I_d/(1 s) -> D_v > 0.016; blade-element bare prop 0.0085 (PARAMETERS.md), airframe adds
+    motor_tau: float = 0.020  # Crazyflie coreless motor: sim_cf 12.5 ms up / 25 ms down, drone-models 30 ms; mid value
+    max_thrust: float = 0.22  # chosen: thrust-to-weight 1.73 (bicopter) / 1.63 (quad), 7x20 motor + 55 mm prop vs CF 0.1625 N for 7x16 + 46 mm
+    spin_dir: int = 1  # paper delta_i: +1 Bicopter-CW, -1 Bicopter-CCW
+    prop_radius: float = 0.0275  # paper "SplitFlyer prototypes": propeller radius 27.5 mm
+    foot_radius: float = 0.050  # modelling choice: contact feet under the frame, inside the 60 mm arm
+    foot_depth: float = 0.020  # modelling choice: feet 20 mm below the CoM
+    gravity: float = GRAVITY
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "arm_length", "motor_tau", "max_thrust", "prop_radius", "gravity"):
+            _check_positive(name, getattr(self, name))
+        for name in ("torque_coeff", "drag_h", "drag_v", "foot_radius", "foot_depth"):
+            _check_nonnegative(name, getattr(self, name))
+        inertia = tuple(float(v) for v in np.asarray(self.inertia, dtype=float).reshape(-1))
+        if len(inertia) != 3:
+            raise ValueError(f"inertia must have 3 principal moments, got {self.inertia!r}")
+        for k, v in zip(("I_xx", "I_yy", "I_zz"), inertia):
+            _check_positive(f"inertia {k}", v)
+        object.__setattr__(self, "inertia", inertia)
+        if self.spin_dir not in (1, -1):
+            raise ValueError(f"spin_dir must be +1 (CW) or -1 (CCW), got {self.spin_dir!r}")
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def cw(cls, **overrides) -> BicopterParams:
+        """Bicopter-CW (delta = +1, propellers 1 and 3 of the quadcopter)."""
+        return cls(spin_dir=1, **overrides)
+
+    @classmethod
+    def ccw(cls, **overrides) -> BicopterParams:
+        """Bicopter-CCW (delta = -1, propellers 2 and 4 of the quadcopter)."""
+        return cls(spin_dir=-1, **overrides)
+
+    def replace(self, **changes) -> BicopterParams:
+        return dataclasses.replace(self, **changes)
+
+    # ----------------------------------------------------------------- derived
+    @property
+    def name(self) -> str:
+        return "Bicopter-CW" if self.spin_dir == 1 else "Bicopter-CCW"
+
+    @property
+    def weight(self) -> float:
+        return self.mass * self.gravity
+
+    @property
+    def omega_z_star(self) -> float:
+        """Relaxed-hover yaw rate (rad/s, signed by delta): delta c m g / (2 D_h l^2).
+
+        Per-propeller drag convention (see module docstring); infinite if ``drag_h == 0``.
+        """
+        if self.drag_h == 0:
+            return math.copysign(math.inf, self.spin_dir)
+        return self.spin_dir * self.torque_coeff * self.weight / (2.0 * self.drag_h * self.arm_length**2)
+
+    @property
+    def spin_up_time_constant(self) -> float:
+        """Time constant of the yaw rate towards omega_z_star, I_zz / (2 D_h l^2), s."""
+        return self.inertia[2] / (2.0 * self.drag_h * self.arm_length**2)
+
+    @property
+    def num_rotors(self) -> int:
+        return 2
+
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        return np.diag(self.inertia)
+
+    @property
+    def rotor_positions(self) -> np.ndarray:
+        """(2, 3) body-frame propeller positions l_i = sigma_i l e_2, sigma = (+1, -1)."""
+        return np.array([[0.0, self.arm_length, 0.0], [0.0, -self.arm_length, 0.0]])
+
+    @property
+    def rotor_sigma(self) -> np.ndarray:
+        return np.array([1.0, -1.0])
+
+    @property
+    def rotor_dirs(self) -> np.ndarray:
+        """(2,) reaction-torque sign delta of each propeller."""
+        return np.full(2, float(self.spin_dir))
+
+    @property
+    def feet(self) -> np.ndarray:
+        """(4, 3) body-frame contact points."""
+        a = np.deg2rad([45.0, 135.0, 225.0, 315.0])
+        r = self.foot_radius
+        return np.stack([r * np.cos(a), r * np.sin(a), np.full(4, -self.foot_depth)], axis=1)
+
+    @property
+    def hover_thrust_per_motor(self) -> float:
+        return self.weight / 2.0
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class QuadParams:
+    """The quadcopter built from a CW and a CCW module and the attachment mechanism.
+
+    The quadcopter body frame has its origin at the combined centre of mass and its axes aligned
+    with the CW module's. The CW module sits ``module_offset / 2`` above the geometric middle, the
+    CCW module the same below, rotated by +90 deg about z (modules crossed at 90 deg, paper
+    Fig. design B). The attachment is a point mass at the geometric middle.
+
+    Motor order: 0, 1 = CW module's propellers (sigma +1, -1); 2, 3 = CCW module's (sigma +1, -1).
+    """
+
+    cw: BicopterParams = field(default_factory=BicopterParams.cw)
+    ccw: BicopterParams = field(default_factory=BicopterParams.ccw)
+    attachment_mass: float = 0.0031  # paper "SplitFlyer prototypes": 55.1 g incl. 3.1 g attachment
+    module_offset: float = 0.045  # paper "Quadcopter Mode": modules 45 mm apart vertically
+    cw_on_top: bool = True  # modelling choice: the paper does not say which module is on top
+
+    def __post_init__(self) -> None:
+        if self.cw.spin_dir != 1:
+            raise ValueError(f"QuadParams.cw must be a CW module (spin_dir=+1), got spin_dir={self.cw.spin_dir}")
+        if self.ccw.spin_dir != -1:
+            raise ValueError(f"QuadParams.ccw must be a CCW module (spin_dir=-1), got spin_dir={self.ccw.spin_dir}")
+        _check_nonnegative("attachment_mass", self.attachment_mass)
+        _check_nonnegative("module_offset", self.module_offset)
+        if self.cw.gravity != self.ccw.gravity:
+            raise ValueError("both modules must use the same gravity")
+
+    def replace(self, **changes) -> QuadParams:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def gravity(self) -> float:
+        return self.cw.gravity
+
+    @property
+    def mass(self) -> float:
+        return self.cw.mass + self.ccw.mass + self.attachment_mass
+
+    @property
+    def weight(self) -> float:
+        return self.mass * self.gravity
+
+    @property
+    def _geometric_positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        h = 0.5 * self.module_offset * (1.0 if self.cw_on_top else -1.0)
+        return np.array([0.0, 0.0, h]), np.array([0.0, 0.0, -h]), np.zeros(3)
+
+    @property
+    def com_geometric(self) -> np.ndarray:
+        """Combined CoM in the geometric frame (origin midway between the modules)."""
+        r_cw, r_ccw, r_att = self._geometric_positions
+        return (self.cw.mass * r_cw + self.ccw.mass * r_ccw + self.attachment_mass * r_att) / self.mass
+
+    @property
+    def module_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each module's CoM relative to the combined CoM, in the quad body frame, m."""
+        r_cw, r_ccw, _ = self._geometric_positions
+        com = self.com_geometric
+        return r_cw - com, r_ccw - com
+
+    @property
+    def attachment_position(self) -> np.ndarray:
+        return self._geometric_positions[2] - self.com_geometric
+
+    @property
+    def module_rotations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation from each module's body frame to the quad body frame."""
+        return np.eye(3), _rot_z(math.pi / 2)
+
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        """Full inertia about the combined CoM by the parallel-axis theorem, kg m^2."""
+        inertia = np.zeros((3, 3))
+        for mod, r, rot in zip((self.cw, self.ccw), self.module_positions, self.module_rotations):
+            inertia += rot @ mod.inertia_matrix @ rot.T + mod.mass * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+        r = self.attachment_position
+        inertia += self.attachment_mass * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+        return inertia
+
+    @property
+    def num_rotors(self) -> int:
+        return 4
+
+    @property
+    def rotor_positions(self) -> np.ndarray:
+        """(4, 3) propeller positions in the quad body frame (motor order in the class docstring)."""
+        out = []
+        for mod, r, rot in zip((self.cw, self.ccw), self.module_positions, self.module_rotations):
+            out.extend(r + rot @ lp for lp in mod.rotor_positions)
+        return np.array(out)
+
+    @property
+    def rotor_dirs(self) -> np.ndarray:
+        return np.array([1.0, 1.0, -1.0, -1.0])
+
+    @property
+    def torque_coeff(self) -> float:
+        if self.cw.torque_coeff != self.ccw.torque_coeff:
+            raise ValueError("per-module torque_coeff differs; use rotor_torque_coeffs")
+        return self.cw.torque_coeff
+
+    @property
+    def arm_length(self) -> float:
+        return self.cw.arm_length
+
+    @property
+    def max_thrust(self) -> float:
+        return min(self.cw.max_thrust, self.ccw.max_thrust)
+
+    @property
+    def prop_radius(self) -> float:
+        return self.cw.prop_radius
+
+    @property
+    def feet(self) -> np.ndarray:
+        """Contact points: the lower module's feet, in the quad body frame."""
+        lower, r, rot = (
+            (self.ccw, self.module_positions[1], self.module_rotations[1])
+            if self.cw_on_top
+            else (self.cw, self.module_positions[0], self.module_rotations[0])
+        )
+        return r + lower.feet @ rot.T
+
+    @property
+    def hover_thrust_per_motor(self) -> float:
+        return self.weight / 4.0
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Penalty ground contact at the feet (per foot), Coulomb friction regularised near v = 0."""
+
+    stiffness: float = 200.0  # N/m per foot: 4 feet on 26 g -> 28 Hz, 0.3 mm static sink; resolved by RK4 at 1 kHz
+    damping: float = 1.6  # N s/m per foot: damping ratio ~0.7 of the vertical contact mode of a module
+    friction: float = 0.6  # Coulomb coefficient, plastic feet on floor (typical 0.5-0.7)
+    friction_v_eps: float = 0.01  # m/s, regularisation speed of the friction law
+    crash_speed: float = 1.0  # m/s, impact speed of a foot above which an impact is a crash (modelling choice)
+
+    def __post_init__(self) -> None:
+        for name in ("stiffness", "damping", "friction_v_eps", "crash_speed"):
+            _check_positive(name, getattr(self, name))
+        _check_nonnegative("friction", self.friction)
+
+
+@dataclass(frozen=True)
+class RateConfig:
+    """Physics, ground-station and on-board rates (Hz); each must divide the physics rate.
+
+    Paper "Experimental setup": position and attitude loops on the ground station at 100 Hz,
+    on-board torque generation at 200 Hz. Physics default 1 kHz.
+    """
+
+    physics_hz: int = 1000
+    control_hz: int = 100
+    onboard_hz: int = 200
+
+    def __post_init__(self) -> None:
+        for name in ("physics_hz", "control_hz", "onboard_hz"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if self.physics_hz % self.onboard_hz or self.physics_hz % self.control_hz:
+            raise ValueError(
+                f"physics_hz={self.physics_hz} must be a multiple of onboard_hz={self.onboard_hz} "
+                f"and control_hz={self.control_hz}"
+            )
+        if self.onboard_hz % self.control_hz:
+            raise ValueError(f"onboard_hz={self.onboard_hz} must be a multiple of control_hz={self.control_hz}")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.physics_hz
+
+    @property
+    def substeps_per_control(self) -> int:
+        return self.physics_hz // self.control_hz
+
+    @property
+    def substeps_per_onboard(self) -> int:
+        return self.physics_hz // self.onboard_hz
+
+    @property
+    def onboard_per_control(self) -> int:
+        return self.onboard_hz // self.control_hz

@@ -1,0 +1,356 @@
+"""Batched simulator: N worlds of one vehicle type (bicopter or quadcopter), fixed-step RK4.
+
+The simulation data is a plain structure of arrays with a leading world axis; the physics is the
+compiled kernel in :mod:`splitflyer_env.dynamics`. Per-world parameters allow domain
+randomisation (set them with :meth:`Simulator.set_params`).
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+
+from . import dynamics
+from .dynamics import STATE_DIM
+from .params import BicopterParams, ContactParams, QuadParams
+
+VehicleParams = BicopterParams | QuadParams
+
+
+class NonFiniteStateError(FloatingPointError):
+    """Raised when a world's state became NaN/inf; ``worlds`` lists which."""
+
+    def __init__(self, worlds):
+        self.worlds = np.asarray(worlds)
+        super().__init__(f"simulation state became non-finite in world(s) {self.worlds.tolist()}")
+
+
+def _as_batch(name: str, value, shape: tuple[int, ...], num_worlds: int) -> np.ndarray:
+    """Broadcast ``value`` to (num_worlds, *shape) as float64, naming bad input."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == shape:
+        arr = np.broadcast_to(arr, (num_worlds, *shape))
+    elif arr.shape != (num_worlds, *shape):
+        raise ValueError(f"{name} must have shape {shape} or {(num_worlds, *shape)}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values: {arr[~np.isfinite(arr)][:4]}")
+    return np.array(arr, dtype=float)
+
+
+def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
+    """(w, x, y, z) from ZYX Euler angles (yaw about z_w, then pitch, then roll), batched."""
+    roll, pitch, yaw = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (roll, pitch, yaw)))
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return np.stack(
+        [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy],
+        axis=-1,
+    )
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) body->world rotation matrices."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def rot_to_quat(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) quaternions (w >= 0), batched, robust branch."""
+    R = np.asarray(R, dtype=float)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    cand = np.stack(
+        [
+            np.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1),
+            np.stack([R[..., 2, 1] - R[..., 1, 2], 1 + 2 * R[..., 0, 0] - tr, R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1),
+            np.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0], 1 + 2 * R[..., 1, 1] - tr, R[..., 1, 2] + R[..., 2, 1]], -1),
+            np.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1], 1 + 2 * R[..., 2, 2] - tr], -1),
+        ],
+        -2,
+    )
+    diag = np.stack([tr, R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1)
+    best = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def yaw_of(q: np.ndarray) -> np.ndarray:
+    """Yaw psi: the angle from x_w to the body x axis projected on the horizontal plane (paper)."""
+    R = quat_to_rot(q)
+    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+
+
+def pack_params(params: VehicleParams) -> np.ndarray:
+    """One world's parameter row for the kernel (layout ``dynamics.WP_*``)."""
+    row = np.zeros(dynamics.wp_size(params.num_rotors))
+    inertia = params.inertia_matrix
+    if isinstance(params, QuadParams):
+        # module-level aerodynamic coefficients: the mean of the two modules (equal by default)
+        mods = (params.cw, params.ccw)
+        aero = [np.mean([getattr(m, k) for m in mods]) for k in ("torque_coeff", "drag_h", "drag_v", "motor_tau")]
+    else:
+        aero = [params.torque_coeff, params.drag_h, params.drag_v, params.motor_tau]
+    row[dynamics.WP_MASS] = params.mass
+    row[dynamics.WP_C : dynamics.WP_TAU + 1] = aero
+    row[dynamics.WP_FMAX] = params.max_thrust
+    row[dynamics.WP_I : dynamics.WP_I + 9] = inertia.reshape(-1)
+    row[dynamics.WP_IINV : dynamics.WP_IINV + 9] = np.linalg.inv(inertia).reshape(-1)
+    rotors = np.concatenate([params.rotor_positions, params.rotor_dirs[:, None]], axis=1)
+    row[dynamics.WP_ROTORS :] = rotors.reshape(-1)
+    return row
+
+
+class Simulator:
+    """N worlds of one vehicle, advanced together by a fixed-step RK4 integrator.
+
+    Args:
+        params: :class:`BicopterParams` or :class:`QuadParams` (shared by all worlds until
+            :meth:`set_params` changes a world).
+        num_worlds: N.
+        physics_hz: integration rate (default 1 kHz).
+        ground: ground plane z = 0 with penalty contact at the feet.
+        ground_effect: thrust x (1 + 11.36859 (R / 4h)^2) with h >= R the propeller height
+            (gym-pybullet-drones' Crazyflie fit); off by default.
+        contact: :class:`ContactParams`.
+        platform_accel: launch-platform spin-up angular acceleration, rad/s^2.
+
+    Attributes (arrays, leading world axis): ``state`` (N, 13 + n), ``wind`` (N, 3) world m/s,
+    ``external_force`` (N, 3) world N, ``external_torque`` (N, 3) world N m, ``on_platform`` (N,),
+    ``platform_rate``/``platform_target`` (N,) rad/s, ``crashed`` (N,) latched until reset,
+    ``impact_speed`` (N,) m/s of the last step, ``time`` (N,) s.
+    """
+
+    GE_COEFF = 11.36859  # gym-pybullet-drones BaseAviary GND_EFF_COEFF (Crazyflie fit)
+
+    def __init__(
+        self,
+        params: VehicleParams,
+        num_worlds: int = 1,
+        physics_hz: int = 1000,
+        ground: bool = True,
+        ground_effect: bool = False,
+        contact: ContactParams | None = None,
+        platform_accel: float = 20.0,  # rad/s^2: reaches the paper's ~10 rad/s in 0.5 s (modelling choice)
+    ):
+        if not isinstance(params, (BicopterParams, QuadParams)):
+            raise ValueError(f"params must be BicopterParams or QuadParams, got {type(params).__name__}")
+        if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
+            raise ValueError(f"num_worlds must be a positive integer, got {num_worlds!r}")
+        if not isinstance(physics_hz, (int, np.integer)) or physics_hz <= 0:
+            raise ValueError(f"physics_hz must be a positive integer, got {physics_hz!r}")
+        if not (math.isfinite(platform_accel) and platform_accel > 0):
+            raise ValueError(f"platform_accel must be positive, got {platform_accel!r}")
+        self.params = params
+        self.num_worlds = int(num_worlds)
+        self.num_rotors = params.num_rotors
+        self.physics_hz = int(physics_hz)
+        self.dt = 1.0 / self.physics_hz
+        self.ground = bool(ground)
+        self.ground_effect = bool(ground_effect)
+        self.contact = contact if contact is not None else ContactParams()
+        self.platform_accel = float(platform_accel)
+        self.feet = np.ascontiguousarray(params.feet, dtype=float)
+        n = self.num_worlds
+        self.world_params = np.tile(pack_params(params), (n, 1))
+        c = self.contact
+        self._gp = np.zeros(dynamics.GP_SIZE)
+        self._gp[[dynamics.GP_DT, dynamics.GP_G, dynamics.GP_KC, dynamics.GP_BC, dynamics.GP_MU, dynamics.GP_VEPS]] = (
+            self.dt, params.gravity, c.stiffness, c.damping, c.friction, c.friction_v_eps)
+        self._gp[dynamics.GP_GROUND] = 1.0 if self.ground else 0.0
+        self._gp[dynamics.GP_GE] = self.GE_COEFF if self.ground_effect else 0.0
+        self._gp[dynamics.GP_PROPR] = params.prop_radius
+        self._gp[dynamics.GP_PACCEL] = self.platform_accel
+        self._gp[dynamics.GP_REACH] = float(np.max(np.linalg.norm(self.feet, axis=1))) + 1e-9
+        self.state = np.zeros((n, STATE_DIM + self.num_rotors))
+        self.state[:, 6] = 1.0
+        self._ext = np.zeros((n, dynamics.EXT_SIZE))
+        self.wind = self._ext[:, 0:3]  # views: writing them changes what the kernel sees
+        self.external_force = self._ext[:, 3:6]
+        self.external_torque = self._ext[:, 6:9]
+        self._plat = np.zeros((n, dynamics.PL_SIZE))
+        self.platform_rate = self._plat[:, dynamics.PL_RATE]
+        self.platform_target = self._plat[:, dynamics.PL_TARGET]
+        self._gp[dynamics.GP_CRASH] = self.contact.crash_speed
+        self._diag = np.zeros((n, dynamics.DG_SIZE))
+        self.time = self._diag[:, dynamics.DG_TIME]  # views into the kernel's diagnostics
+        self.impact_speed = self._diag[:, dynamics.DG_IMPACT]
+        self._status = np.zeros(n, dtype=np.int64)
+        self._cmd = np.zeros((n, self.num_rotors))
+
+    @property
+    def crashed(self) -> np.ndarray:
+        """(N,) bool: a foot hit the ground faster than ``contact.crash_speed`` since reset."""
+        return self._diag[:, dynamics.DG_CRASHED] > 0.0
+
+    @property
+    def released(self) -> np.ndarray:
+        """(N,) bool: the world lifted off its launch platform since reset."""
+        return self._diag[:, dynamics.DG_RELEASED] > 0.0
+
+    @property
+    def on_platform(self) -> np.ndarray:
+        """(N,) bool: the world is held by its launch platform (read-only copy)."""
+        return self._plat[:, dynamics.PL_ON] > 0.0
+
+    # ----------------------------------------------------------------- views
+    @property
+    def position(self) -> np.ndarray:
+        return self.state[:, 0:3]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.state[:, 3:6]
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.state[:, 6:10]
+
+    @property
+    def body_rates(self) -> np.ndarray:
+        return self.state[:, 10:13]
+
+    @property
+    def thrusts(self) -> np.ndarray:
+        return self.state[:, STATE_DIM:]
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return quat_to_rot(self.quaternion)
+
+    # ----------------------------------------------------------------- setup
+    def _index(self, worlds) -> np.ndarray:
+        if worlds is None:
+            return np.arange(self.num_worlds)
+        idx = np.asarray(worlds)
+        if idx.dtype == np.bool_:
+            if idx.shape != (self.num_worlds,):
+                raise ValueError(f"world mask must have shape ({self.num_worlds},), got {idx.shape}")
+            return np.flatnonzero(idx)
+        idx = idx.astype(int).reshape(-1)
+        if np.any((idx < 0) | (idx >= self.num_worlds)):
+            raise ValueError(f"world indices out of range 0..{self.num_worlds - 1}: {idx.tolist()}")
+        return idx
+
+    def set_params(self, params: VehicleParams, worlds=None) -> None:
+        """Give the selected worlds new physical parameters (same vehicle type)."""
+        if type(params) is not type(self.params):
+            raise ValueError(f"params must be {type(self.params).__name__}, got {type(params).__name__}")
+        self.world_params[self._index(worlds)] = pack_params(params)
+
+    def reset(
+        self,
+        worlds=None,
+        position=(0.0, 0.0, 0.0),
+        velocity=(0.0, 0.0, 0.0),
+        quaternion=(1.0, 0.0, 0.0, 0.0),
+        body_rates=(0.0, 0.0, 0.0),
+        thrusts=None,
+        on_platform=False,
+        platform_target=0.0,
+    ) -> None:
+        """Set the state of the selected worlds. Values broadcast per world; SI units.
+
+        ``thrusts`` defaults to zero; ``on_platform`` puts the worlds on a launch platform that
+        holds them upright at ``position`` and spins them up to ``platform_target`` (rad/s).
+        """
+        idx = self._index(worlds)
+        k = len(idx)
+        q = _as_batch("quaternion", quaternion, (4,), k)
+        norm = np.linalg.norm(q, axis=1)
+        if np.any(norm < 1e-9):
+            raise ValueError(f"quaternion must be non-zero, got {q[norm < 1e-9][0]}")
+        s = np.zeros((k, STATE_DIM + self.num_rotors))
+        s[:, 0:3] = _as_batch("position", position, (3,), k)
+        s[:, 3:6] = _as_batch("velocity", velocity, (3,), k)
+        s[:, 6:10] = q / norm[:, None]
+        s[:, 10:13] = _as_batch("body_rates", body_rates, (3,), k)
+        if thrusts is not None:
+            s[:, STATE_DIM:] = _as_batch("thrusts", thrusts, (self.num_rotors,), k)
+        self.state[idx] = s
+        plat = np.broadcast_to(np.asarray(on_platform, dtype=bool), (k,))
+        self._plat[idx, dynamics.PL_ON] = plat
+        self.platform_target[idx] = _as_batch("platform_target", platform_target, (), k)
+        # a world placed on a platform starts at the platform's current (given) spin
+        self.platform_rate[idx] = np.where(plat, s[:, 12], 0.0)
+        if np.any(plat):
+            pidx = idx[plat]
+            psi = yaw_of(self.state[pidx, 6:10])
+            self.state[pidx, 6:10] = np.stack([np.cos(psi / 2), 0 * psi, 0 * psi, np.sin(psi / 2)], 1)
+            self.state[pidx, 3:6] = 0.0
+            self.state[pidx, 10:12] = 0.0
+        self._diag[idx] = 0.0
+        self._ext[idx] = 0.0
+
+    # ----------------------------------------------------------------- stepping
+    def step(self, motor_cmd, n_steps: int = 1) -> None:
+        """Hold ``motor_cmd`` (N, n_rotors) thrust commands, N, for ``n_steps`` physics steps.
+
+        Commands are saturated to [0, max_thrust] by the motor model. Raises ``ValueError`` on
+        bad input and :class:`NonFiniteStateError` if a world's state turns non-finite.
+        """
+        cmd = motor_cmd
+        if not (type(cmd) is np.ndarray and cmd.dtype == np.float64 and cmd.flags.c_contiguous):
+            cmd = np.ascontiguousarray(cmd, dtype=float)
+        if cmd.shape != self._cmd.shape:
+            if cmd.shape == (self.num_rotors,) and self.num_worlds == 1:
+                cmd = cmd[None, :]
+            else:
+                raise ValueError(
+                    f"motor_cmd must have shape ({self.num_worlds}, {self.num_rotors}), got {cmd.shape}"
+                )
+        if type(n_steps) is not int and not isinstance(n_steps, np.integer) or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+        n_bad = dynamics.step_worlds(
+            self.state, cmd, int(n_steps), self.world_params, self._gp, self.feet, self._ext,
+            self._plat, self._diag, self._status,
+        )
+        if n_bad:
+            if n_bad < 0:
+                raise ValueError(f"motor_cmd contains non-finite values: {cmd[~np.isfinite(cmd)][:4]}")
+            raise NonFiniteStateError(np.flatnonzero(self._status & dynamics.STATUS_NONFINITE))
+
+    # ----------------------------------------------------------------- diagnostics
+    def wrench(self, world: int = 0) -> np.ndarray:
+        """Propeller force (body, [0:3]) and torque (body, [3:6]) of one world at its state."""
+        x = self.state[world]
+        R = quat_to_rot(x[6:10] / np.linalg.norm(x[6:10]))
+        out = np.zeros(6)
+        dynamics.rotor_wrench(x, self.world_params[world], self._gp, self._ext[world], R, out)
+        return out
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """(N, 3, 3) per-world inertia matrices."""
+        return self.world_params[:, dynamics.WP_I : dynamics.WP_I + 9].reshape(-1, 3, 3)
+
+    @property
+    def mass(self) -> np.ndarray:
+        return self.world_params[:, dynamics.WP_MASS]
+
+    def angular_momentum(self) -> np.ndarray:
+        """(N, 3) world-frame angular momentum about each world's CoM, R I Omega."""
+        R = self.rotation
+        L_body = np.einsum("nij,nj->ni", self.inertia, self.body_rates)
+        return np.einsum("nij,nj->ni", R, L_body)
+
+    def rotational_energy(self) -> np.ndarray:
+        L_body = np.einsum("nij,nj->ni", self.inertia, self.body_rates)
+        return 0.5 * np.einsum("ni,ni->n", self.body_rates, L_body)
+
+    def z_body(self) -> np.ndarray:
+        """(N, 3) thrust axis z_b in the world frame."""
+        return self.rotation[:, :, 2]
+
+    def xi(self) -> np.ndarray:
+        """(N, 2) paper's reduced attitude xi = (xi_x, xi_y) with z_b ~ (xi_y, -xi_x, 1)."""
+        zb = self.z_body()
+        return np.stack([-zb[:, 1], zb[:, 0]], axis=1)
