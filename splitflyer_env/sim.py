@@ -246,6 +246,20 @@ class Simulator:
             raise ValueError(f"params must be {type(self.params).__name__}, got {type(params).__name__}")
         self.world_params[self._index(worlds)] = pack_params(params)
 
+    def set_inertia(self, inertia, worlds=None) -> None:
+        """Give the selected worlds a full (symmetric positive-definite) 3x3 inertia, kg m^2."""
+        inertia = np.asarray(inertia, dtype=float)
+        if inertia.shape != (3, 3):
+            raise ValueError(f"inertia must have shape (3, 3), got {inertia.shape}")
+        if not np.all(np.isfinite(inertia)) or not np.allclose(inertia, inertia.T, rtol=1e-12, atol=0.0):
+            raise ValueError(f"inertia must be finite and symmetric, got {inertia.tolist()}")
+        eig = np.linalg.eigvalsh(inertia)
+        if eig[0] <= 0:
+            raise ValueError(f"inertia must be positive definite, eigenvalues {eig.tolist()}")
+        idx = self._index(worlds)
+        self.world_params[idx, dynamics.WP_I : dynamics.WP_I + 9] = inertia.reshape(-1)
+        self.world_params[idx, dynamics.WP_IINV : dynamics.WP_IINV + 9] = np.linalg.inv(inertia).reshape(-1)
+
     def reset(
         self,
         worlds=None,

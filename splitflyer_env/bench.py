@@ -1,0 +1,87 @@
+"""Benchmark: physics world-steps per second and environment steps per second.
+
+    python -m splitflyer_env.bench [--quick]
+
+Each figure is the best of several repeats (``--repeats``) of a timed loop after a warm-up call
+(numba compiles on first use; the cache makes later runs start fast). Prints the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from .params import BicopterParams
+from .sim import Simulator
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
+
+
+def best_rate(fn, work_per_call: float, min_time: float = 0.3, repeats: int = 5) -> float:
+    """Best-of-``repeats`` rate (work units per second) of calling ``fn`` for >= ``min_time``."""
+    fn()
+    best = 0.0
+    for _ in range(repeats):
+        calls = 0
+        t0 = time.perf_counter()
+        while True:
+            fn()
+            calls += 1
+            dt = time.perf_counter() - t0
+            if dt >= min_time:
+                break
+        best = max(best, calls * work_per_call / dt)
+    return best
+
+
+def bench_physics(worlds=(1, 64, 1024, 4096), substeps: int = 10, repeats: int = 5) -> list[tuple[str, float]]:
+    """World-physics-steps/s of the bicopter at each batch size (hover thrust, ground on)."""
+    p = BicopterParams.cw()
+    out = []
+    for n in worlds:
+        sim = Simulator(p, n)
+        sim.reset(position=(0, 0, 1.0), body_rates=(0, 0, 30.0), thrusts=[p.weight / 2] * 2)
+        cmd = np.full((n, 2), p.weight / 2)
+        rate = best_rate(lambda: sim.step(cmd, substeps), n * substeps, repeats=repeats)
+        out.append((f"physics N={n:5d} world-steps/s", rate))
+        if n == 1:
+            out.append(("physics N=    1 us per control step (10 physics steps)", 1e6 * substeps / rate))
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-envs", action="store_true", help="physics only")
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}")
+    rows = bench_physics(repeats=args.repeats)
+    if not args.no_envs:
+        try:
+            from .bench_envs import bench_envs
+        except ImportError:
+            bench_envs = None
+        if bench_envs is not None:
+            rows += bench_envs(repeats=args.repeats)
+    width = max(len(label) for label, _ in rows)
+    for label, value in rows:
+        print(f"{label:<{width}}  {value:>14,.1f}")
+
+
+if __name__ == "__main__":
+    main()
