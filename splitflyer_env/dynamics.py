@@ -246,90 +246,111 @@ def _platform_substep(xw, uw, wp, gp, pl):
         xw[STATE_DIM + i] += (cmd - xw[STATE_DIM + i]) * a
 
 
+@_jit
+def step_world(w, xw, uw, n_steps, wp, gp, feet, ext, plat, diag, status):
+    """Advance world ``w`` (state row ``xw``) ``n_steps`` RK4 steps under the held command ``uw``.
+
+    ``diag[w, DG_IMPACT]`` receives the largest downward foot speed seen while a foot touched the
+    ground; above ``gp[GP_CRASH]`` it latches ``DG_CRASHED``. A world on its launch platform is
+    released (latching ``DG_RELEASED``) when its total thrust exceeds its weight. If the state
+    turns non-finite the world is frozen at its last finite state and ``STATUS_NONFINITE`` set.
+    """
+    ns = xw.shape[0]
+    dt = gp[GP_DT]
+    ground = gp[GP_GROUND] > 0.0
+    impact = 0.0
+    wpw = wp[w]
+    extw = ext[w]
+    k = np.empty((5, ns))
+    R = np.empty((3, 3))
+    wrench = np.empty(6)
+    k1, k2, k3, k4, tmp = k[0], k[1], k[2], k[3], k[4]
+    for _ in range(n_steps):
+        if plat[w, PL_ON] > 0.0:
+            _platform_substep(xw, uw, wpw, gp, plat[w])
+            thrust = 0.0
+            for i in range(ns - STATE_DIM):
+                thrust += xw[STATE_DIM + i]
+            if thrust > wpw[WP_MASS] * gp[GP_G]:
+                # lift-off: the platform lets go; the robot keeps its spin
+                plat[w, PL_ON] = 0.0
+                status[w] |= STATUS_RELEASED
+                diag[w, DG_RELEASED] = 1.0
+            continue
+        world_deriv(xw, uw, wpw, gp, feet, extw, R, wrench, k1)
+        for j in range(ns):
+            tmp[j] = xw[j] + 0.5 * dt * k1[j]
+        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k2)
+        for j in range(ns):
+            tmp[j] = xw[j] + 0.5 * dt * k2[j]
+        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k3)
+        for j in range(ns):
+            tmp[j] = xw[j] + dt * k3[j]
+        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k4)
+        finite = True
+        for j in range(ns):
+            tmp[j] = xw[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            if not math.isfinite(tmp[j]):
+                finite = False
+        if not finite:
+            status[w] |= STATUS_NONFINITE
+            break
+        qn = math.sqrt(tmp[6] ** 2 + tmp[7] ** 2 + tmp[8] ** 2 + tmp[9] ** 2)
+        for j in range(ns):
+            xw[j] = tmp[j]
+        for j in range(6, 10):
+            xw[j] /= qn
+        if ground and xw[2] < gp[GP_REACH]:
+            _rot(xw[6], xw[7], xw[8], xw[9], R)
+            for f in range(feet.shape[0]):
+                r2 = R[2, 0] * feet[f, 0] + R[2, 1] * feet[f, 1] + R[2, 2] * feet[f, 2]
+                if xw[2] + r2 < 0.0:
+                    r0 = R[0, 0] * feet[f, 0] + R[0, 1] * feet[f, 1] + R[0, 2] * feet[f, 2]
+                    r1 = R[1, 0] * feet[f, 0] + R[1, 1] * feet[f, 1] + R[1, 2] * feet[f, 2]
+                    ow0 = R[0, 0] * xw[10] + R[0, 1] * xw[11] + R[0, 2] * xw[12]
+                    ow1 = R[1, 0] * xw[10] + R[1, 1] * xw[11] + R[1, 2] * xw[12]
+                    vz = xw[5] + ow0 * r1 - ow1 * r0
+                    if -vz > impact:
+                        impact = -vz
+    diag[w, DG_TIME] += n_steps * dt
+    if impact > diag[w, DG_IMPACT]:
+        diag[w, DG_IMPACT] = impact
+    if impact > gp[GP_CRASH]:
+        diag[w, DG_CRASHED] = 1.0
+
+
+@_jit
+def commands_finite(u):
+    for w in range(u.shape[0]):
+        for i in range(u.shape[1]):
+            if not math.isfinite(u[w, i]):
+                return False
+    return True
+
+
+@_jit
+def count_nonfinite(status):
+    n_bad = 0
+    for w in range(status.shape[0]):
+        if status[w] & STATUS_NONFINITE:
+            n_bad += 1
+    return n_bad
+
+
 def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status):
     """Advance every world ``n_steps`` fixed RK4 steps of ``gp[GP_DT]`` under a held command.
 
     Returns -1 (and changes nothing) if any command is non-finite, else the number of worlds
-    whose state turned non-finite (each frozen at its last finite state, ``status`` bit set).
-    ``diag[w, DG_IMPACT]`` receives the largest downward foot speed seen while a foot touched the
-    ground; above ``gp[GP_CRASH]`` it latches ``DG_CRASHED``. A world on its launch platform is
-    released (latching ``DG_RELEASED``) when its total thrust exceeds its weight.
+    whose state turned non-finite (see :func:`step_world`). ``diag[:, DG_IMPACT]`` is the
+    largest impact speed of this call.
     """
-    n_worlds = x.shape[0]
-    ns = x.shape[1]
-    for w in range(n_worlds):
-        for i in range(u.shape[1]):
-            if not math.isfinite(u[w, i]):
-                return -1
-    dt = gp[GP_DT]
-    ground = gp[GP_GROUND] > 0.0
-    for w in nb.prange(n_worlds):
+    if not commands_finite(u):
+        return -1
+    for w in nb.prange(x.shape[0]):
         status[w] = STATUS_OK
-        impact = 0.0
-        xw = x[w]
-        uw = u[w]
-        wpw = wp[w]
-        extw = ext[w]
-        k = np.empty((5, ns))
-        R = np.empty((3, 3))
-        wrench = np.empty(6)
-        k1, k2, k3, k4, tmp = k[0], k[1], k[2], k[3], k[4]
-        for _ in range(n_steps):
-            if plat[w, PL_ON] > 0.0:
-                _platform_substep(xw, uw, wpw, gp, plat[w])
-                thrust = 0.0
-                for i in range(ns - STATE_DIM):
-                    thrust += xw[STATE_DIM + i]
-                if thrust > wpw[WP_MASS] * gp[GP_G]:
-                    # lift-off: the platform lets go; the robot keeps its spin
-                    plat[w, PL_ON] = 0.0
-                    status[w] |= STATUS_RELEASED
-                    diag[w, DG_RELEASED] = 1.0
-                continue
-            world_deriv(xw, uw, wpw, gp, feet, extw, R, wrench, k1)
-            for j in range(ns):
-                tmp[j] = xw[j] + 0.5 * dt * k1[j]
-            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k2)
-            for j in range(ns):
-                tmp[j] = xw[j] + 0.5 * dt * k2[j]
-            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k3)
-            for j in range(ns):
-                tmp[j] = xw[j] + dt * k3[j]
-            world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k4)
-            finite = True
-            for j in range(ns):
-                tmp[j] = xw[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-                if not math.isfinite(tmp[j]):
-                    finite = False
-            if not finite:
-                status[w] |= STATUS_NONFINITE
-                break
-            qn = math.sqrt(tmp[6] ** 2 + tmp[7] ** 2 + tmp[8] ** 2 + tmp[9] ** 2)
-            for j in range(ns):
-                xw[j] = tmp[j]
-            for j in range(6, 10):
-                xw[j] /= qn
-            if ground and xw[2] < gp[GP_REACH]:
-                _rot(xw[6], xw[7], xw[8], xw[9], R)
-                for f in range(feet.shape[0]):
-                    r2 = R[2, 0] * feet[f, 0] + R[2, 1] * feet[f, 1] + R[2, 2] * feet[f, 2]
-                    if xw[2] + r2 < 0.0:
-                        r0 = R[0, 0] * feet[f, 0] + R[0, 1] * feet[f, 1] + R[0, 2] * feet[f, 2]
-                        r1 = R[1, 0] * feet[f, 0] + R[1, 1] * feet[f, 1] + R[1, 2] * feet[f, 2]
-                        ow0 = R[0, 0] * xw[10] + R[0, 1] * xw[11] + R[0, 2] * xw[12]
-                        ow1 = R[1, 0] * xw[10] + R[1, 1] * xw[11] + R[1, 2] * xw[12]
-                        vz = xw[5] + ow0 * r1 - ow1 * r0
-                        if -vz > impact:
-                            impact = -vz
-        diag[w, DG_TIME] += n_steps * dt
-        diag[w, DG_IMPACT] = impact
-        if impact > gp[GP_CRASH]:
-            diag[w, DG_CRASHED] = 1.0
-    n_bad = 0
-    for w in range(n_worlds):
-        if status[w] & STATUS_NONFINITE:
-            n_bad += 1
-    return n_bad
+        diag[w, DG_IMPACT] = 0.0
+        step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+    return count_nonfinite(status)
 
 
 def _clone(fn, name):
@@ -346,7 +367,7 @@ step_worlds_parallel = nb.njit(cache=True, nogil=True, parallel=True, error_mode
 )
 
 # Below this many worlds the thread start-up costs more than it saves.
-PARALLEL_MIN_WORLDS = 256
+PARALLEL_MIN_WORLDS = 16
 
 
 def step_worlds(x, u, n_steps, wp, gp, feet, ext, plat, diag, status):

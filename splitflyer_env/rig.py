@@ -15,15 +15,15 @@ estimated on the ground station by differencing mocap positions through a first-
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .controllers.torque_generation import bicopter_motor_thrusts
+from . import dynamics, onboard
+from . import sensors as sensor_models
 from .params import BicopterParams, QuadParams, RateConfig
-from .sensors import Gyro, MocapSensor, SensorParams, YawEstimator, xi_from_rotation, yaw_from_rotation
-from .sim import Simulator, quat_to_rot
+from .sensors import SensorParams, yaw_from_rotation
+from .sim import NonFiniteStateError, Simulator, quat_to_rot
 
 
 @dataclass
@@ -52,7 +52,9 @@ class FlightRig:
         num_worlds: N.
         rates: :class:`RateConfig` (physics / control / on-board Hz).
         sensors: :class:`SensorParams`.
-        rng: ``numpy.random.Generator`` for all sensor noise (seed it for repeatable runs).
+        rng: ``numpy.random.Generator`` for all sensor noise (seed it for repeatable runs). Each
+            control period draws the gyro noise of all its ticks, then each measure the mocap
+            noise, both as one (N, ...) block.
         velocity_cutoff_hz: cut-off of the low-pass on the mocap finite-difference velocity.
         **sim_kwargs: passed to :class:`Simulator` (ground, ground_effect, contact, ...).
     """
@@ -69,72 +71,86 @@ class FlightRig:
     ):
         self.rates = rates if rates is not None else RateConfig()
         self.sensor_params = sensors if sensors is not None else SensorParams()
+        if not isinstance(self.rates, RateConfig):
+            raise ValueError(f"rates must be a RateConfig, got {type(self.rates).__name__}")
+        if not isinstance(self.sensor_params, SensorParams):
+            raise ValueError(f"sensors must be a SensorParams, got {type(self.sensor_params).__name__}")
         self.rng = rng if rng is not None else np.random.default_rng()
         self.params = params
         self.is_quad = isinstance(params, QuadParams)
         self.sim = Simulator(params, num_worlds, physics_hz=self.rates.physics_hz, **sim_kwargs)
-        self.num_worlds = num_worlds
+        self.num_worlds = n = int(num_worlds)
         self.n_imu = 2 if self.is_quad else 1  # quad: each module's board has its own gyro
-        self.mocap = MocapSensor(num_worlds, self.sensor_params, self.rng)
-        self.gyros = [Gyro(num_worlds, self.sensor_params, self.rng) for _ in range(self.n_imu)]
-        self.yaw = YawEstimator(num_worlds, self.sensor_params, self.rates.onboard_per_control)
-        dt_c = 1.0 / self.rates.control_hz
-        self._vel_alpha = 1.0 - math.exp(-2 * math.pi * velocity_cutoff_hz * dt_c)
-        self._last_pos = np.zeros((num_worlds, 3))
-        self._vel = np.zeros((num_worlds, 3))
-        self._gyro = np.zeros((num_worlds, self.n_imu, 3))
-        self._fresh = np.ones(num_worlds, dtype=bool)
-        self.arm_length = params.arm_length
+        self.arm_length = float(params.arm_length)
+        self._sp = sensor_models.pack_sensor_params(
+            self.sensor_params, self.rates.control_hz, self.rates.onboard_hz, velocity_cutoff_hz
+        )
+        L = self.sensor_params.mocap_delay_samples + 1
+        self._pos_buf = np.zeros((L, n, 3))
+        self._rot_buf = np.zeros((L, n, 9))
+        self._psi_hist = np.zeros((L, n))
+        self._head = 0
+        self._fresh = np.ones(n, dtype=np.uint8)
+        self._last_pos = np.zeros((n, 3))
+        self._vel = np.zeros((n, 3))
+        self._bias = np.zeros((n, self.n_imu, 3))
+        self._gyro = np.zeros((n, self.n_imu, 3))
+        self._psi = np.zeros(n)
+        self._ucmd = np.zeros((n, self.sim.num_rotors))
+        self._u3 = np.zeros((n, 3))
 
     # ----------------------------------------------------------------- setup
     def reset(self, worlds=None, **state) -> None:
-        """Reset the selected worlds' physics (kwargs of :meth:`Simulator.reset`) and sensors."""
+        """Reset the selected worlds' physics (kwargs of :meth:`Simulator.reset`) and sensors.
+
+        Draws new gyro biases for them; their mocap delay line refills at the next measure.
+        """
         self.sim.reset(worlds, **state)
         idx = self.sim._index(worlds)
-        self.mocap.reset(idx)
-        for g in self.gyros:
-            g.reset(idx)
-        self.yaw.reset(yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx])), idx)
-        self._fresh[idx] = True
+        std = self.sensor_params.gyro_bias_std
+        self._bias[idx] = std * self.rng.standard_normal((len(idx), self.n_imu, 3))
+        self._psi[idx] = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))
+        self._fresh[idx] = 1
         self._vel[idx] = 0.0
         self._gyro[idx] = 0.0
 
     # ----------------------------------------------------------------- sensing
     def measure(self) -> Measurement:
         """Take the mocap sample of this control tick and return what the controllers know."""
-        R = quat_to_rot(self.sim.quaternion)
-        pos, rot = self.mocap.measure(self.sim.position, R)
-        if np.any(self._fresh):
-            self._last_pos[self._fresh] = pos[self._fresh]
-            self._fresh[:] = False
-        dt_c = 1.0 / self.rates.control_hz
-        self._vel += self._vel_alpha * ((pos - self._last_pos) / dt_c - self._vel)
-        self._last_pos = pos
-        psi = self.yaw.correct(yaw_from_rotation(rot))
-        return Measurement(pos, self._vel.copy(), rot, xi_from_rotation(rot), self._gyro.copy(), psi.copy())
+        n = self.num_worlds
+        noise = self.rng.standard_normal((n, 6))
+        self._head = (self._head + 1) % self._pos_buf.shape[0]
+        pos = np.empty((n, 3))
+        rot = np.empty((n, 3, 3))
+        xi = np.empty((n, 2))
+        sensor_models.mocap_measure(
+            self.sim.state, noise, self._sp, self._head, self._pos_buf, self._rot_buf, self._psi_hist,
+            self._psi, self._last_pos, self._vel, self._fresh, pos, rot, xi,
+        )
+        return Measurement(pos, self._vel.copy(), rot, xi, self._gyro.copy(), self._psi.copy())
 
-    def _onboard_tick(self) -> None:
-        """Sample the gyros and propagate psi by one on-board period."""
-        rates = self.sim.body_rates
-        for k, g in enumerate(self.gyros):
-            self._gyro[:, k] = g.measure(rates)
-        self.yaw.propagate(self._gyro[:, 0, 2], 1.0 / self.rates.onboard_hz)
+    def _gyro_noise(self) -> np.ndarray:
+        return self.rng.standard_normal((self.num_worlds, self.rates.onboard_per_control, self.n_imu, 3))
 
     # ----------------------------------------------------------------- actuation
+    def _run(self, mode: int, u_in: np.ndarray) -> None:
+        sim = self.sim
+        n_bad = onboard.control_period(
+            mode, u_in, sim.state, self._gyro_noise(), self.rates.onboard_per_control,
+            self.rates.substeps_per_onboard, self._sp, self._bias, self._gyro, self._psi, self.arm_length,
+            sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status, self._ucmd,
+        )
+        if n_bad:
+            if n_bad < 0:
+                raise ValueError(f"command contains non-finite values: {u_in[~np.isfinite(u_in)][:4]}")
+            raise NonFiniteStateError(np.flatnonzero(sim._status & dynamics.STATUS_NONFINITE))
+
     def step_motors(self, motor_cmd) -> None:
         """Hold per-motor thrust commands (N, n_rotors), N, for one control period."""
-        self.step_onboard(lambda gyro, psi: motor_cmd)
-
-    def step_onboard(self, onboard_law) -> None:
-        """Advance one control period, calling ``onboard_law(gyro, psi)`` at every on-board tick.
-
-        ``gyro`` is (N, n_imu, 3), ``psi`` (N,); the law returns motor thrust commands
-        (N, n_rotors), held until the next tick. This is where an on-board attitude loop runs.
-        """
-        n = self.rates.substeps_per_onboard
-        for _ in range(self.rates.onboard_per_control):
-            self._onboard_tick()
-            self.sim.step(onboard_law(self._gyro, self.yaw.psi), n)
+        cmd = np.ascontiguousarray(motor_cmd, dtype=float)
+        if cmd.shape != self._ucmd.shape:
+            raise ValueError(f"motor_cmd must have shape {self._ucmd.shape}, got {cmd.shape}")
+        self._run(onboard.MODE_MOTORS, cmd)
 
     def step_thrust_torque(self, total_thrust, tau_d) -> None:
         """Bicopter: collective thrust (N,) and inertial horizontal torque (N, 2) for one period.
@@ -144,8 +160,34 @@ class FlightRig:
         """
         if self.is_quad:
             raise ValueError("step_thrust_torque is the bicopter interface; the quadcopter uses step_onboard/step_motors")
-        self.step_onboard(lambda gyro, psi: bicopter_motor_thrusts(total_thrust, tau_d, psi, self.arm_length))
+        T = np.asarray(total_thrust, dtype=float)
+        tau = np.asarray(tau_d, dtype=float)
+        n = self.num_worlds
+        if T.shape not in ((n,), (n, 1)) or tau.shape != (n, 2):
+            raise ValueError(f"total_thrust must have shape ({n},) and tau_d ({n}, 2), got {T.shape} and {tau.shape}")
+        self._u3[:, 0] = T.reshape(n)
+        self._u3[:, 1:] = tau
+        self._run(onboard.MODE_THRUST_TORQUE, self._u3)
+
+    def step_onboard(self, onboard_law) -> None:
+        """Advance one control period, calling ``onboard_law(gyro, psi)`` at every on-board tick.
+
+        ``gyro`` is (N, n_imu, 3), ``psi`` (N,); the law returns motor thrust commands
+        (N, n_rotors), held until the next tick. This is where an on-board attitude loop runs.
+        """
+        noise = self._gyro_noise()
+        sim = self.sim
+        sim._diag[:, dynamics.DG_IMPACT] = 0.0
+        for t in range(self.rates.onboard_per_control):
+            sensor_models.gyro_ticks(sim.state, noise[:, t], self._sp, self._bias, self._gyro, self._psi)
+            cmd = onboard_law(self._gyro.copy(), self._psi.copy())
+            sim.step(cmd, self.rates.substeps_per_onboard)
 
     @property
     def psi(self) -> np.ndarray:
-        return self.yaw.psi
+        """(N,) current fused yaw estimate, rad (copy)."""
+        return self._psi.copy()
+
+    @property
+    def velocity_estimate(self) -> np.ndarray:
+        return self._vel.copy()

@@ -1,6 +1,8 @@
 """Sensors, batched over worlds: motion capture, on-board gyro, and the fused yaw estimate.
 
-All randomness comes from a ``numpy.random.Generator`` passed in, so a seeded run repeats.
+The models are compiled per-world functions (numba) driven by :class:`splitflyer_env.rig.FlightRig`,
+which owns their state (delay lines, biases, psi). All randomness is standard normals drawn by the
+rig from one ``numpy.random.Generator`` per call, so a seeded run repeats exactly.
 """
 
 from __future__ import annotations
@@ -10,11 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sim import quat_to_rot
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+from .dynamics import _jit, _rot
 
 
 @dataclass(frozen=True)
@@ -70,115 +68,123 @@ class SensorParams:
         return int(round(self.mocap_latency * self.mocap_hz))
 
 
-def _small_rotation(rng, std, n):
-    """(n, 3, 3) rotations by random small angles (axis-angle with per-axis std)."""
-    a = rng.normal(0.0, std, size=(n, 3)) if std > 0 else np.zeros((n, 3))
-    theta = np.linalg.norm(a, axis=1)
-    k = np.where(theta[:, None] > 0, a / np.maximum(theta, 1e-300)[:, None], 0.0)
-    K = np.zeros((n, 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
+# Packed sensor settings row for the kernels (sp[:]).
+SP_POS_STD, SP_ATT_STD, SP_GYRO_STD, SP_GYRO_RANGE, SP_YAW_GAIN, SP_VEL_ALPHA, SP_DT_CONTROL, SP_DT_ONBOARD = range(8)
+SP_SIZE = 8
 
 
-class MocapSensor:
-    """Motion capture: noisy position and attitude, delayed by whole samples.
+def pack_sensor_params(p: SensorParams, control_hz: float, onboard_hz: float, velocity_cutoff_hz: float) -> np.ndarray:
+    sp = np.zeros(SP_SIZE)
+    sp[SP_POS_STD] = p.mocap_pos_std
+    sp[SP_ATT_STD] = p.mocap_att_std
+    sp[SP_GYRO_STD] = p.gyro_std
+    sp[SP_GYRO_RANGE] = np.inf if p.gyro_range is None else p.gyro_range
+    sp[SP_YAW_GAIN] = p.yaw_gain
+    sp[SP_DT_CONTROL] = 1.0 / control_hz
+    # first-order low-pass on the mocap finite-difference velocity, sampled at the control rate
+    sp[SP_VEL_ALPHA] = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_hz / control_hz)
+    sp[SP_DT_ONBOARD] = 1.0 / onboard_hz
+    return sp
 
-    ``measure(position, rotation)`` is called once per mocap period with the true state and
-    returns the sample taken ``delay`` periods ago (the first samples repeat the first truth).
+
+@_jit
+def wrap_angle(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@_jit
+def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos, vel, fresh, out_pos, out_rot, out_xi):
+    """One mocap sample per world: noisy, pushed into the delay line, the delayed one returned.
+
+    Also runs the ground-station velocity filter on the delayed positions and the yaw fusion
+    (paper, "Experimental setup"): the delayed mocap yaw is compared with the estimate of the
+    same instant (``psi_hist``) and ``yaw_gain`` of the difference is removed from the estimate.
+    ``head`` is the delay-line slot of this sample; ``noise`` (N, 6) standard normals. A world
+    with ``fresh`` set (just reset) first fills its delay line with this sample.
     """
+    L = pos_buf.shape[0]
+    old = (head + 1) % L  # the slot written L - 1 = delay samples ago
+    R = np.empty((3, 3))
+    E = np.empty((3, 3))
+    for w in range(x.shape[0]):
+        _rot(x[w, 6], x[w, 7], x[w, 8], x[w, 9], R)
+        # attitude noise: R exp([a]x), a ~ N(0, att_std^2 I) (Rodrigues)
+        a0 = sp[SP_ATT_STD] * noise[w, 3]
+        a1 = sp[SP_ATT_STD] * noise[w, 4]
+        a2 = sp[SP_ATT_STD] * noise[w, 5]
+        th = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        if th > 0.0:
+            k0, k1, k2 = a0 / th, a1 / th, a2 / th
+            s, c = math.sin(th), 1.0 - math.cos(th)
+            E[0, 0] = 1.0 - c * (k1 * k1 + k2 * k2)
+            E[0, 1] = -s * k2 + c * k0 * k1
+            E[0, 2] = s * k1 + c * k0 * k2
+            E[1, 0] = s * k2 + c * k0 * k1
+            E[1, 1] = 1.0 - c * (k0 * k0 + k2 * k2)
+            E[1, 2] = -s * k0 + c * k1 * k2
+            E[2, 0] = -s * k1 + c * k0 * k2
+            E[2, 1] = s * k0 + c * k1 * k2
+            E[2, 2] = 1.0 - c * (k0 * k0 + k1 * k1)
+        else:
+            for i in range(3):
+                for j in range(3):
+                    E[i, j] = 1.0 if i == j else 0.0
+        fill = fresh[w] != 0
+        for i in range(3):
+            pi = x[w, i] + sp[SP_POS_STD] * noise[w, i]
+            for slot in range(L):
+                if fill or slot == head:
+                    pos_buf[slot, w, i] = pi
+            for j in range(3):
+                rij = R[i, 0] * E[0, j] + R[i, 1] * E[1, j] + R[i, 2] * E[2, j]
+                for slot in range(L):
+                    if fill or slot == head:
+                        rot_buf[slot, w, i * 3 + j] = rij
+        if fill:
+            for slot in range(L):
+                psi_hist[slot, w] = psi[w]
+            for i in range(3):
+                last_pos[w, i] = pos_buf[old, w, i]
+                vel[w, i] = 0.0
+            fresh[w] = 0
+        alpha = sp[SP_VEL_ALPHA]
+        for i in range(3):
+            mp = pos_buf[old, w, i]
+            vel[w, i] += alpha * ((mp - last_pos[w, i]) / sp[SP_DT_CONTROL] - vel[w, i])
+            last_pos[w, i] = mp
+            out_pos[w, i] = mp
+            for j in range(3):
+                out_rot[w, i, j] = rot_buf[old, w, i * 3 + j]
+        out_xi[w, 0] = -out_rot[w, 1, 2]  # xi from z_b ~ (xi_y, -xi_x, 1), see xi_from_rotation
+        out_xi[w, 1] = out_rot[w, 0, 2]
+        psi_hist[head, w] = psi[w]
+        psi_mocap = math.atan2(rot_buf[old, w, 3], rot_buf[old, w, 0])
+        err = sp[SP_YAW_GAIN] * wrap_angle(psi_mocap - psi_hist[old, w])
+        psi[w] = wrap_angle(psi[w] + err)
+        for slot in range(L):
+            psi_hist[slot, w] += err  # keep the history consistent with the correction
 
-    def __init__(self, num_worlds: int, params: SensorParams, rng: np.random.Generator):
-        self.params = params
-        self.num_worlds = num_worlds
-        self.rng = rng
-        self.delay = params.mocap_delay_samples
-        self._pos = np.zeros((self.delay + 1, num_worlds, 3))
-        self._rot = np.zeros((self.delay + 1, num_worlds, 3, 3))
-        self._head = 0
-        self._fresh = np.ones(num_worlds, dtype=bool)
 
-    def reset(self, worlds=None) -> None:
-        idx = slice(None) if worlds is None else worlds
-        self._fresh[idx] = True
+@_jit
+def gyro_tick(w, xw, noise, sp, bias, gyro, psi):
+    """One on-board tick of world ``w``: sample every board's gyro, propagate psi by its yaw rate.
 
-    def measure(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.num_worlds
-        p = self.params
-        pos = position + (self.rng.normal(0.0, p.mocap_pos_std, size=(n, 3)) if p.mocap_pos_std > 0 else 0.0)
-        rot = rotation @ _small_rotation(self.rng, p.mocap_att_std, n) if p.mocap_att_std > 0 else rotation.copy()
-        if np.any(self._fresh):
-            # a reset world has no history yet: fill its buffer with the current sample
-            self._pos[:, self._fresh] = pos[self._fresh]
-            self._rot[:, self._fresh] = rot[self._fresh]
-            self._fresh[:] = False
-        self._head = (self._head + 1) % (self.delay + 1)
-        self._pos[self._head] = pos
-        self._rot[self._head] = rot
-        oldest = (self._head + 1) % (self.delay + 1)  # written `delay` samples ago
-        return self._pos[oldest].copy(), self._rot[oldest].copy()
-
-
-class Gyro:
-    """On-board rate gyro: body rates + per-world bias + white noise, clipped to its range."""
-
-    def __init__(self, num_worlds: int, params: SensorParams, rng: np.random.Generator):
-        self.params = params
-        self.num_worlds = num_worlds
-        self.rng = rng
-        self.bias = np.zeros((num_worlds, 3))
-
-    def reset(self, worlds=None) -> None:
-        idx = np.arange(self.num_worlds) if worlds is None else np.asarray(worlds)
-        k = len(np.atleast_1d(np.arange(self.num_worlds)[idx]))
-        std = self.params.gyro_bias_std
-        self.bias[idx] = self.rng.normal(0.0, std, size=(k, 3)) if std > 0 else 0.0
-
-    def measure(self, body_rates: np.ndarray) -> np.ndarray:
-        p = self.params
-        out = body_rates + self.bias
-        if p.gyro_std > 0:
-            out = out + self.rng.normal(0.0, p.gyro_std, size=out.shape)
-        if p.gyro_range is not None:
-            out = np.clip(out, -p.gyro_range, p.gyro_range)
-        return out
-
-
-class YawEstimator:
-    """The paper's yaw psi: integrated gyro at the on-board rate, corrected by (delayed) mocap.
-
-    ``propagate(gyro_z, dt)`` integrates the measured yaw rate (near upright, psi_dot ~ Omega_z);
-    ``correct(psi_mocap)`` compares the delayed mocap yaw with the estimate of the same instant
-    (kept in a short history) and removes ``yaw_gain`` of the difference from the estimate now.
+    gyro = clip(Omega + bias + gyro_std * noise, +-gyro_range); psi += gyro_z dt (near upright
+    psi_dot ~ Omega_z), integrated by the first board. ``noise`` (n_imu, 3) standard normals.
     """
+    lim = sp[SP_GYRO_RANGE]
+    for k in range(gyro.shape[1]):
+        for a in range(3):
+            g = xw[10 + a] + bias[w, k, a] + sp[SP_GYRO_STD] * noise[k, a]
+            gyro[w, k, a] = min(max(g, -lim), lim)
+    psi[w] = wrap_angle(psi[w] + gyro[w, 0, 2] * sp[SP_DT_ONBOARD])
 
-    def __init__(self, num_worlds: int, params: SensorParams, onboard_per_mocap: int):
-        self.params = params
-        self.num_worlds = num_worlds
-        self.psi = np.zeros(num_worlds)
-        # history of the estimate at each mocap sample time, to match the mocap delay
-        self._hist = np.zeros((params.mocap_delay_samples + 1, num_worlds))
-        self._head = 0
-        self.onboard_per_mocap = onboard_per_mocap
 
-    def reset(self, psi0, worlds=None) -> None:
-        idx = slice(None) if worlds is None else worlds
-        self.psi[idx] = psi0
-        self._hist[:, idx] = np.asarray(psi0)
-
-    def propagate(self, gyro_z: np.ndarray, dt: float) -> np.ndarray:
-        self.psi = _wrap(self.psi + gyro_z * dt)
-        return self.psi
-
-    def correct(self, psi_mocap: np.ndarray) -> np.ndarray:
-        self._head = (self._head + 1) % len(self._hist)
-        self._hist[self._head] = self.psi
-        then = self._hist[(self._head + 1) % len(self._hist)]  # estimate `delay` samples ago
-        err = _wrap(psi_mocap - then)
-        self.psi = _wrap(self.psi + self.params.yaw_gain * err)
-        self._hist += self.params.yaw_gain * err  # keep the history consistent with the shift
-        return self.psi
+@_jit
+def gyro_ticks(x, noise, sp, bias, gyro, psi):
+    """:func:`gyro_tick` for every world; ``noise`` (N, n_imu, 3)."""
+    for w in range(x.shape[0]):
+        gyro_tick(w, x[w], noise[w], sp, bias, gyro, psi)
 
 
 def yaw_from_rotation(rotation: np.ndarray) -> np.ndarray:
@@ -191,4 +197,3 @@ def xi_from_rotation(rotation: np.ndarray) -> np.ndarray:
     return np.stack([-rotation[..., 1, 2], rotation[..., 0, 2]], axis=-1)
 
 
-__all__ = ["SensorParams", "MocapSensor", "Gyro", "YawEstimator", "yaw_from_rotation", "xi_from_rotation", "quat_to_rot"]

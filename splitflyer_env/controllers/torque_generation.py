@@ -8,11 +8,30 @@ fused yaw angle psi:
 
 so that the cycle average of the realised torque equals the command (paper, Eq. course1).
 Propeller 0 has sigma = +1, propeller 1 sigma = -1 (see :mod:`splitflyer_env.params`).
+One compiled scalar law (:func:`torque_generation`) serves the on-board kernel and the numpy API.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from ..dynamics import _jit
+
+
+@_jit
+def torque_generation(total_thrust, tau_x, tau_y, psi, arm_length, out):
+    """Write the two motor thrusts of one world into ``out[0:2]`` (see module docstring)."""
+    diff = 2.0 * (tau_x * math.cos(psi) + tau_y * math.sin(psi)) / arm_length  # f_0 - f_1
+    out[0] = 0.5 * (total_thrust + diff)
+    out[1] = 0.5 * (total_thrust - diff)
+
+
+@_jit
+def _torque_generation_batch(total_thrust, tau_d, psi, arm_length, out):
+    for w in range(out.shape[0]):
+        torque_generation(total_thrust[w], tau_d[w, 0], tau_d[w, 1], psi[w], arm_length, out[w])
 
 
 def bicopter_motor_thrusts(total_thrust, tau_d, psi, arm_length: float) -> np.ndarray:
@@ -27,11 +46,10 @@ def bicopter_motor_thrusts(total_thrust, tau_d, psi, arm_length: float) -> np.nd
     Saturation is left to the motor model; the thrusts may come out negative or above the
     motor limit for extreme commands.
     """
-    total_thrust = np.asarray(total_thrust, dtype=float)
-    tau_d = np.asarray(tau_d, dtype=float)
-    psi = np.asarray(psi, dtype=float)
-    diff = 2.0 * (tau_d[..., 0] * np.cos(psi) + tau_d[..., 1] * np.sin(psi)) / arm_length  # f_0 - f_1
-    out = np.empty(total_thrust.shape + (2,))
-    out[..., 0] = 0.5 * (total_thrust + diff)
-    out[..., 1] = 0.5 * (total_thrust - diff)
+    total_thrust = np.ascontiguousarray(total_thrust, dtype=float).reshape(-1)
+    n = total_thrust.shape[0]
+    tau_d = np.ascontiguousarray(tau_d, dtype=float).reshape(n, 2)
+    psi = np.ascontiguousarray(psi, dtype=float).reshape(n)
+    out = np.empty((n, 2))
+    _torque_generation_batch(total_thrust, tau_d, psi, float(arm_length), out)
     return out
