@@ -85,7 +85,7 @@ class BicopterParams:
     prop_radius: float = 0.0275  # paper "SplitFlyer prototypes": propeller radius 27.5 mm
     foot_radius: float = 0.050  # modelling choice: contact feet under the frame, inside the 60 mm arm
     foot_depth: float = 0.020  # modelling choice: feet 20 mm below the CoM
-    gravity: float = GRAVITY
+    gravity: float = GRAVITY  # m/s^2, standard gravity as in the Crazyflie firmware
 
     def __post_init__(self) -> None:
         for name in ("mass", "arm_length", "motor_tau", "max_thrust", "prop_radius", "gravity"):
@@ -331,9 +331,9 @@ class RateConfig:
     on-board torque generation at 200 Hz. Physics default 1 kHz.
     """
 
-    physics_hz: int = 1000
-    control_hz: int = 100
-    onboard_hz: int = 200
+    physics_hz: int = 1000  # chosen: resolves the 5.6 Hz spin cycle and 28 Hz contact modes with RK4
+    control_hz: int = 100  # paper "Experimental setup": ground station at 100 Hz
+    onboard_hz: int = 200  # paper "Experimental setup": on-board torque generation at 200 Hz
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "control_hz", "onboard_hz"):
@@ -363,3 +363,42 @@ class RateConfig:
     @property
     def onboard_per_control(self) -> int:
         return self.onboard_hz // self.control_hz
+
+
+def parameter_table() -> str:
+    """Markdown table of every physical constant with its value and the source beside it in code.
+
+    The source column is read from the comment next to each default in this file, so the
+    table and the code cannot disagree.
+    """
+    import inspect
+    import re
+
+    rows = ["| class | parameter | value | source |", "|---|---|---|---|"]
+    for cls in (BicopterParams, QuadParams, ContactParams, RateConfig):
+        src = inspect.getsource(cls)
+        comments = dict(re.findall(r"^\s{4}(\w+): [^=\n]+=.*?#\s*(.+)$", src, flags=re.M))
+        inst = cls()
+        for f in dataclasses.fields(cls):
+            value = getattr(inst, f.name)
+            if isinstance(value, (BicopterParams,)):
+                continue
+            if isinstance(value, float):
+                value = f"{value:.6g}"
+            elif isinstance(value, tuple):
+                value = ", ".join(f"{v:.6g}" for v in value)
+            rows.append(f"| {cls.__name__} | `{f.name}` | {value} | {comments.get(f.name, '').strip()} |")
+    b, q = BicopterParams.cw(), QuadParams()
+    derived = [
+        ("BicopterParams", "omega_z_star", f"{b.omega_z_star:.4g} rad/s", "derived: delta c m g / (2 D_h l^2), per-propeller drag"),
+        ("BicopterParams", "spin_up_time_constant", f"{b.spin_up_time_constant:.3g} s", "derived: I_zz / (2 D_h l^2)"),
+        ("QuadParams", "mass", f"{q.mass * 1e3:.4g} g", "derived: two modules + attachment"),
+        ("QuadParams", "inertia (diag)", ", ".join(f"{v:.4g}" for v in np.diag(q.inertia_matrix)) + " kg m^2", "derived: parallel-axis theorem, modules crossed at 90 deg"),
+        ("both", "thrust-to-weight", f"{2 * b.max_thrust / b.weight:.2f} (bicopter), {4 * b.max_thrust / q.weight:.2f} (quad)", "derived from max_thrust"),
+    ]
+    rows += [f"| {c} | `{n}` | {v} | {s} |" for c, n, v, s in derived]
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(parameter_table())
