@@ -57,7 +57,7 @@ def bench_physics(worlds=(1, 64, 1024, 4096), substeps: int = 10, repeats: int =
         sim = Simulator(p, n)
         sim.reset(position=(0, 0, 1.0), body_rates=(0, 0, 30.0), thrusts=[p.weight / 2] * 2)
         cmd = np.full((n, 2), p.weight / 2)
-        rate = best_rate(lambda: sim.step(cmd, substeps), n * substeps, repeats=repeats)
+        rate = best_rate(lambda sim=sim, cmd=cmd: sim.step(cmd, substeps), n * substeps, repeats=repeats)
         out.append((f"physics N={n:5d} world-steps/s", rate))
         if n == 1:
             out.append(("physics N=    1 us per control step (10 physics steps)", 1e6 * substeps / rate))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba as nb
 
 from .controllers.torque_generation import torque_generation
-from .dynamics import DG_IMPACT, STATUS_OK, _clone, commands_finite, count_nonfinite, step_world, PARALLEL_MIN_WORLDS
+from .dynamics import DG_IMPACT, PARALLEL_MIN_WORLDS, STATUS_OK, _clone, commands_finite, count_nonfinite, step_world
 from .sensors import gyro_tick
 
 MODE_MOTORS = 0  # u_in (N, n_rotors): motor thrust commands, N
@@ -30,7 +30,7 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
         status[w] = STATUS_OK
         diag[w, DG_IMPACT] = 0.0
         for t in range(n_ticks):
-            gyro_tick(w, x[w], noise[w, t], sp, bias, gyro, psi)
+            gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
             if mode == MODE_THRUST_TORQUE:
                 torque_generation(u_in[w, 0], u_in[w, 1], u_in[w, 2], psi[w], arm_length, ucmd[w])
             else:

@@ -56,6 +56,8 @@ class FlightRig:
             control period draws the gyro noise of all its ticks, then each measure the mocap
             noise, both as one (N, ...) block.
         velocity_cutoff_hz: cut-off of the low-pass on the mocap finite-difference velocity.
+        max_mocap_latency: longest mocap latency any world may be given later through
+            :meth:`set_sensor_params` (sizes the delay line), s; default: that of ``sensors``.
         **sim_kwargs: passed to :class:`Simulator` (ground, ground_effect, contact, ...).
     """
 
@@ -67,6 +69,7 @@ class FlightRig:
         sensors: SensorParams | None = None,
         rng: np.random.Generator | None = None,
         velocity_cutoff_hz: float = 15.0,  # keeps the 1/3 Hz flight dynamics, cuts mocap-difference noise
+        max_mocap_latency: float | None = None,
         **sim_kwargs,
     ):
         self.rates = rates if rates is not None else RateConfig()
@@ -75,6 +78,11 @@ class FlightRig:
             raise ValueError(f"rates must be a RateConfig, got {type(self.rates).__name__}")
         if not isinstance(self.sensor_params, SensorParams):
             raise ValueError(f"sensors must be a SensorParams, got {type(self.sensor_params).__name__}")
+        if self.sensor_params.mocap_hz != self.rates.control_hz:
+            raise ValueError(
+                f"mocap is sampled once per control tick: mocap_hz={self.sensor_params.mocap_hz} must equal "
+                f"control_hz={self.rates.control_hz}"
+            )
         self.rng = rng if rng is not None else np.random.default_rng()
         self.params = params
         self.is_quad = isinstance(params, QuadParams)
@@ -82,10 +90,16 @@ class FlightRig:
         self.num_worlds = n = int(num_worlds)
         self.n_imu = 2 if self.is_quad else 1  # quad: each module's board has its own gyro
         self.arm_length = float(params.arm_length)
-        self._sp = sensor_models.pack_sensor_params(
-            self.sensor_params, self.rates.control_hz, self.rates.onboard_hz, velocity_cutoff_hz
+        self.velocity_cutoff_hz = float(velocity_cutoff_hz)
+        row = sensor_models.pack_sensor_params(
+            self.sensor_params, self.rates.control_hz, self.rates.onboard_hz, self.velocity_cutoff_hz
         )
-        L = self.sensor_params.mocap_delay_samples + 1
+        self._sp = np.tile(row, (n, 1))
+        max_lat = self.sensor_params.mocap_latency if max_mocap_latency is None else float(max_mocap_latency)
+        if not (np.isfinite(max_lat) and max_lat >= self.sensor_params.mocap_latency):
+            raise ValueError(f"max_mocap_latency must be >= the sensors' mocap_latency, got {max_mocap_latency!r}")
+        self.max_delay = int(round(max_lat * self.sensor_params.mocap_hz))
+        L = self.max_delay + 1
         self._pos_buf = np.zeros((L, n, 3))
         self._rot_buf = np.zeros((L, n, 9))
         self._psi_hist = np.zeros((L, n))
@@ -100,6 +114,25 @@ class FlightRig:
         self._u3 = np.zeros((n, 3))
 
     # ----------------------------------------------------------------- setup
+    def set_sensor_params(self, sensors: SensorParams, worlds=None) -> None:
+        """Give the selected worlds other sensor noise / latency / range (domain randomisation).
+
+        Takes effect at once; reset the worlds too if their delay changed mid-flight.
+        """
+        if not isinstance(sensors, SensorParams):
+            raise ValueError(f"sensors must be a SensorParams, got {type(sensors).__name__}")
+        if sensors.mocap_delay_samples > self.max_delay:
+            raise ValueError(
+                f"mocap_latency={sensors.mocap_latency} s exceeds this rig's delay line "
+                f"({self.max_delay} samples); build the rig with a larger max_mocap_latency"
+            )
+        if sensors.mocap_hz != self.sensor_params.mocap_hz:
+            raise ValueError(f"mocap_hz is fixed by the rig ({self.sensor_params.mocap_hz}), got {sensors.mocap_hz}")
+        idx = self.sim._index(worlds)
+        self._sp[idx] = sensor_models.pack_sensor_params(
+            sensors, self.rates.control_hz, self.rates.onboard_hz, self.velocity_cutoff_hz
+        )
+
     def reset(self, worlds=None, **state) -> None:
         """Reset the selected worlds' physics (kwargs of :meth:`Simulator.reset`) and sensors.
 
@@ -107,8 +140,8 @@ class FlightRig:
         """
         self.sim.reset(worlds, **state)
         idx = self.sim._index(worlds)
-        std = self.sensor_params.gyro_bias_std
-        self._bias[idx] = std * self.rng.standard_normal((len(idx), self.n_imu, 3))
+        std = self._sp[idx, sensor_models.SP_BIAS_STD]
+        self._bias[idx] = std[:, None, None] * self.rng.standard_normal((len(idx), self.n_imu, 3))
         self._psi[idx] = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))
         self._fresh[idx] = 1
         self._vel[idx] = 0.0

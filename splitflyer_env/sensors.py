@@ -20,7 +20,8 @@ class SensorParams:
     """Noise, latency and range of the sensors (set ``noise=False`` on users' side to zero them).
 
     Attributes:
-        mocap_hz: motion-capture rate (paper: ground station at 100 Hz), Hz.
+        mocap_hz: motion-capture rate (paper: ground station at 100 Hz), Hz; the rig samples
+            mocap once per control tick, so it must equal the control rate.
         mocap_latency: delay of a mocap sample, s (rounded to whole mocap periods); OptiTrack
             + Crazyradio link ~10-20 ms (typical Crazyswarm figure), default 10 ms.
         mocap_pos_std: position noise, m (OptiTrack Prime 13W sub-millimetre, 0.5 mm).
@@ -69,8 +70,9 @@ class SensorParams:
 
 
 # Packed sensor settings row for the kernels (sp[:]).
-SP_POS_STD, SP_ATT_STD, SP_GYRO_STD, SP_GYRO_RANGE, SP_YAW_GAIN, SP_VEL_ALPHA, SP_DT_CONTROL, SP_DT_ONBOARD = range(8)
-SP_SIZE = 8
+(SP_POS_STD, SP_ATT_STD, SP_GYRO_STD, SP_GYRO_RANGE, SP_YAW_GAIN, SP_VEL_ALPHA, SP_DT_CONTROL, SP_DT_ONBOARD,
+ SP_DELAY, SP_BIAS_STD) = range(10)
+SP_SIZE = 10  # one row per world (sensors can be randomised per world); SP_DELAY in mocap samples
 
 
 def pack_sensor_params(p: SensorParams, control_hz: float, onboard_hz: float, velocity_cutoff_hz: float) -> np.ndarray:
@@ -84,6 +86,8 @@ def pack_sensor_params(p: SensorParams, control_hz: float, onboard_hz: float, ve
     # first-order low-pass on the mocap finite-difference velocity, sampled at the control rate
     sp[SP_VEL_ALPHA] = 1.0 - math.exp(-2.0 * math.pi * velocity_cutoff_hz / control_hz)
     sp[SP_DT_ONBOARD] = 1.0 / onboard_hz
+    sp[SP_DELAY] = p.mocap_delay_samples
+    sp[SP_BIAS_STD] = p.gyro_bias_std
     return sp
 
 
@@ -99,19 +103,21 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
     Also runs the ground-station velocity filter on the delayed positions and the yaw fusion
     (paper, "Experimental setup"): the delayed mocap yaw is compared with the estimate of the
     same instant (``psi_hist``) and ``yaw_gain`` of the difference is removed from the estimate.
-    ``head`` is the delay-line slot of this sample; ``noise`` (N, 6) standard normals. A world
-    with ``fresh`` set (just reset) first fills its delay line with this sample.
+    ``head`` is the delay-line slot of this sample; ``sp`` (N, SP_SIZE) per-world settings;
+    ``noise`` (N, 6) standard normals. A world with ``fresh`` set (just reset) first fills its
+    delay line with this sample. The delay line must be longer than every world's delay.
     """
     L = pos_buf.shape[0]
-    old = (head + 1) % L  # the slot written L - 1 = delay samples ago
     R = np.empty((3, 3))
     E = np.empty((3, 3))
     for w in range(x.shape[0]):
+        spw = sp[w]
+        old = (head - int(spw[SP_DELAY])) % L  # the slot written `delay` samples ago
         _rot(x[w, 6], x[w, 7], x[w, 8], x[w, 9], R)
         # attitude noise: R exp([a]x), a ~ N(0, att_std^2 I) (Rodrigues)
-        a0 = sp[SP_ATT_STD] * noise[w, 3]
-        a1 = sp[SP_ATT_STD] * noise[w, 4]
-        a2 = sp[SP_ATT_STD] * noise[w, 5]
+        a0 = spw[SP_ATT_STD] * noise[w, 3]
+        a1 = spw[SP_ATT_STD] * noise[w, 4]
+        a2 = spw[SP_ATT_STD] * noise[w, 5]
         th = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         if th > 0.0:
             k0, k1, k2 = a0 / th, a1 / th, a2 / th
@@ -131,7 +137,7 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
                     E[i, j] = 1.0 if i == j else 0.0
         fill = fresh[w] != 0
         for i in range(3):
-            pi = x[w, i] + sp[SP_POS_STD] * noise[w, i]
+            pi = x[w, i] + spw[SP_POS_STD] * noise[w, i]
             for slot in range(L):
                 if fill or slot == head:
                     pos_buf[slot, w, i] = pi
@@ -147,10 +153,10 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
                 last_pos[w, i] = pos_buf[old, w, i]
                 vel[w, i] = 0.0
             fresh[w] = 0
-        alpha = sp[SP_VEL_ALPHA]
+        alpha = spw[SP_VEL_ALPHA]
         for i in range(3):
             mp = pos_buf[old, w, i]
-            vel[w, i] += alpha * ((mp - last_pos[w, i]) / sp[SP_DT_CONTROL] - vel[w, i])
+            vel[w, i] += alpha * ((mp - last_pos[w, i]) / spw[SP_DT_CONTROL] - vel[w, i])
             last_pos[w, i] = mp
             out_pos[w, i] = mp
             for j in range(3):
@@ -159,7 +165,7 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
         out_xi[w, 1] = out_rot[w, 0, 2]
         psi_hist[head, w] = psi[w]
         psi_mocap = math.atan2(rot_buf[old, w, 3], rot_buf[old, w, 0])
-        err = sp[SP_YAW_GAIN] * wrap_angle(psi_mocap - psi_hist[old, w])
+        err = spw[SP_YAW_GAIN] * wrap_angle(psi_mocap - psi_hist[old, w])
         psi[w] = wrap_angle(psi[w] + err)
         for slot in range(L):
             psi_hist[slot, w] += err  # keep the history consistent with the correction
@@ -170,7 +176,8 @@ def gyro_tick(w, xw, noise, sp, bias, gyro, psi):
     """One on-board tick of world ``w``: sample every board's gyro, propagate psi by its yaw rate.
 
     gyro = clip(Omega + bias + gyro_std * noise, +-gyro_range); psi += gyro_z dt (near upright
-    psi_dot ~ Omega_z), integrated by the first board. ``noise`` (n_imu, 3) standard normals.
+    psi_dot ~ Omega_z), integrated by the first board. ``sp`` is the world's settings row,
+    ``noise`` (n_imu, 3) standard normals.
     """
     lim = sp[SP_GYRO_RANGE]
     for k in range(gyro.shape[1]):
@@ -184,7 +191,7 @@ def gyro_tick(w, xw, noise, sp, bias, gyro, psi):
 def gyro_ticks(x, noise, sp, bias, gyro, psi):
     """:func:`gyro_tick` for every world; ``noise`` (N, n_imu, 3)."""
     for w in range(x.shape[0]):
-        gyro_tick(w, x[w], noise[w], sp, bias, gyro, psi)
+        gyro_tick(w, x[w], noise[w], sp[w], bias, gyro, psi)
 
 
 def yaw_from_rotation(rotation: np.ndarray) -> np.ndarray:

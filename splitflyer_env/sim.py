@@ -8,6 +8,7 @@ randomisation (set them with :meth:`Simulator.set_params`).
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from . import dynamics

@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from splitflyer_env import BicopterParams, ContactParams, NonFiniteStateError, QuadParams, Simulator, split_quad_state
-from splitflyer_env import dynamics
+from splitflyer_env import (
+    BicopterParams,
+    ContactParams,
+    NonFiniteStateError,
+    QuadParams,
+    Simulator,
+    dynamics,
+    split_quad_state,
+)
 from splitflyer_env.sim import quat_from_euler, quat_to_rot, yaw_of
 
 G = 9.81

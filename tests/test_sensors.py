@@ -130,3 +130,24 @@ def test_rig_rejects_bad_input():
         SensorParams(mocap_pos_std=-1.0)
     with pytest.raises(ValueError, match="physics_hz"):
         RateConfig(physics_hz=1000, onboard_hz=300)
+
+
+def test_per_world_sensor_params_set_each_worlds_latency_and_noise():
+    base = SensorParams.noiseless()
+    p = BicopterParams.cw()
+    rig = FlightRig(p, 3, sensors=base, rng=np.random.default_rng(0), ground=False, max_mocap_latency=0.05)
+    rig.set_sensor_params(SensorParams.noiseless(mocap_latency=0.02), worlds=[1])
+    rig.set_sensor_params(SensorParams.noiseless(mocap_latency=0.05, mocap_pos_std=0.01), worlds=[2])
+    rig.reset(position=(0, 0, 5.0))
+    truth, seen = [], []
+    for _ in range(12):
+        truth.append(rig.sim.position[:, 2].copy())
+        seen.append(rig.measure().position[:, 2])
+        rig.step_motors(np.zeros((3, 2)))
+    truth, seen = np.array(truth), np.array(seen)
+    np.testing.assert_array_equal(seen[:, 0], truth[:, 0])
+    np.testing.assert_array_equal(seen[2:, 1], truth[:-2, 1])
+    assert np.abs(seen[5:, 2] - truth[:-5, 2]).max() > 1e-3  # noisy and 5 samples late
+    assert np.abs(seen[5:, 2] - truth[:-5, 2]).max() < 0.05
+    with pytest.raises(ValueError, match="max_mocap_latency"):
+        rig.set_sensor_params(SensorParams(mocap_latency=0.2))
