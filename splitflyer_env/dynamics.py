@@ -21,6 +21,8 @@ Forces and torques (paper, "Translational dynamics" and "Attitude dynamics"), pe
 
 plus gravity, an external world-frame force and torque (disturbance hook), and penalty ground
 contact at the feet. Euler's equations use the full inertia matrix including the gyroscopic term.
+The propellers' own angular momentum is neglected (rotor ~1e-8 kg m^2 x ~2500 rad/s = 2.5e-5 N m s,
+under 1 % of the airframe's spin momentum I_z Omega* = 4e-3 N m s).
 """
 
 from __future__ import annotations

@@ -86,6 +86,10 @@ class FlightRig:
         self.rng = rng if rng is not None else np.random.default_rng()
         self.params = params
         self.is_quad = isinstance(params, QuadParams)
+        valid = ("ground", "ground_effect", "contact", "platform_accel")
+        unknown = sorted(set(sim_kwargs) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown FlightRig option(s) {unknown}; valid simulator options are {list(valid)}")
         self.sim = Simulator(params, num_worlds, physics_hz=self.rates.physics_hz, **sim_kwargs)
         self.num_worlds = n = int(num_worlds)
         self.n_imu = 2 if self.is_quad else 1  # quad: each module's board has its own gyro
