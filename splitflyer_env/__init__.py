@@ -21,3 +21,8 @@ __all__ = [
     "split_quad_state",
 ]
 __version__ = "0.1.0"
+
+# Gymnasium ids SplitFlyer/Bicopter-v0 and SplitFlyer/Quadcopter-v0 (Gymnasium 1.x loads no plugins)
+from .envs.registration import register_envs  # noqa: E402
+
+register_envs()

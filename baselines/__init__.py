@@ -1,0 +1,1 @@
+"""Baseline scripts (thin wrappers around :mod:`splitflyer_env`)."""

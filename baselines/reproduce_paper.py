@@ -1,0 +1,38 @@
+"""Reproduce the paper's flights with the built-in baseline controllers and write the report.
+
+    python -m baselines.reproduce_paper [--short] [--seed S] [--out DIR]
+
+Writes ``DIR/README.md`` (paper-vs-simulation table, command, seed, hardware, calibration)
+and PNG figures. The logic lives in :mod:`splitflyer_env.report`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from splitflyer_env.report import run_all, write_report
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+CALIBRATION = os.path.join(HERE, "calibration.md")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--short", action="store_true", help="compressed phases (smoke test, < 30 s)")
+    ap.add_argument("--seed", type=int, default=0, help="base seed of all scenarios")
+    ap.add_argument("--out", default=os.path.join(HERE, "reports"), help="output directory")
+    args = ap.parse_args(argv)
+    cmd = "python -m baselines.reproduce_paper" + (" --short" if args.short else "") + (
+        f" --seed {args.seed}" if args.seed else "")
+    res = run_all(seed=args.seed, short=args.short, progress=lambda m: print("  running:", m, flush=True))
+    calib = open(CALIBRATION).read() if os.path.exists(CALIBRATION) else ""
+    path = write_report(res, args.out, cmd, calib)
+    print(open(path).read().split("## Paper vs. simulation")[1].split("Definitions:")[0].strip())
+    print(f"\nreport: {path}  ({res.runtime_s:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

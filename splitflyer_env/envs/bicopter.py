@@ -1,0 +1,157 @@
+"""``SplitFlyer/Bicopter-v0``: one spinning two-propeller SplitFlyer module."""
+
+from __future__ import annotations
+
+from .base import SplitFlyerEnv
+
+
+class BicopterEnv(SplitFlyerEnv):
+    """One SplitFlyer bicopter (Bicopter-CW or -CCW): hover or track a reference, from a hover,
+    a launch platform or a hand throw.
+
+    ## Description
+
+    The 26 g module has two propellers 120 mm apart and spins about its thrust axis at the relaxed
+    hover rate Omega_z* (about 35 rad/s) set by propeller torque and rotor drag (paper, "Bicopter
+    Flight"). The simulator integrates the full rigid body with rotor drag, motor lag and ground
+    contact at 1 kHz; the agent acts at the ground-station rate (100 Hz) through the rig's sensors:
+    motion capture (delayed, noisy) and the on-board gyro with its fused yaw estimate psi.
+
+    ## Action Space
+
+    ``Box(-1, 1, (act_dim,), float32)``. Values outside [-1, 1] are clipped; a wrong shape or a
+    NaN / inf raises ``ValueError``. Held for one control period (10 ms).
+
+    ``action_type="motor"`` (act_dim 2):
+
+    | Num | Action                                   | Maps to                         | Unit |
+    |-----|------------------------------------------|---------------------------------|------|
+    | 0   | thrust command of propeller 0 (sigma +1) | (a + 1) / 2 * max_thrust        | N    |
+    | 1   | thrust command of propeller 1 (sigma -1) | (a + 1) / 2 * max_thrust        | N    |
+
+    ``action_type="thrust_torque"`` (default, act_dim 3): the ground-station interface of the
+    paper; the flight board turns it into motor thrusts at 200 Hz from its psi estimate
+    (paper, Eq. LowLevelLaw):
+
+    | Num | Action                                      | Maps to                              | Unit |
+    |-----|---------------------------------------------|--------------------------------------|------|
+    | 0   | collective thrust                           | (a + 1) * max_thrust (0 .. 2 f_max)  | N    |
+    | 1   | horizontal torque command, x_w component    | a * l * max_thrust / 4 (3.3 mN m)    | N m  |
+    | 2   | horizontal torque command, y_w component    | a * l * max_thrust / 4               | N m  |
+
+    ``action_type="residual"`` (act_dim 3): the same three channels added to the built-in
+    baseline controller's command (:class:`~splitflyer_env.controllers.bicopter.BicopterController`,
+    nominal parameters), scaled by ``residual_scale`` times the thrust_torque ranges; action 0 is
+    exactly the baseline.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (obs_dim,), float32)``, SI units, world frame unless stated. Sensor values:
+    position, velocity and attitude from the (delayed, noisy) motion capture, rates from the gyro,
+    psi from the on-board yaw fusion. With the default two look-ahead times (0.25 s, 0.5 s):
+
+    | Num   | Observation                                                   | Unit  |
+    |-------|---------------------------------------------------------------|-------|
+    | 0-2   | position error p_meas - p_ref(t)                              | m     |
+    | 3-5   | velocity error v_meas - v_ref(t)                              | m/s   |
+    | 6-8   | reference look-ahead p_ref(t + 0.25 s) - p_ref(t)             | m     |
+    | 9-11  | reference look-ahead p_ref(t + 0.5 s) - p_ref(t)              | m     |
+    | 12-14 | thrust axis z_b in the world frame (xi = (-z_b,y, z_b,x))     | -     |
+    | 15-17 | gyro body rates (x, y, z); z is the spin, saturates at 34.9   | rad/s |
+    | 18-19 | sin psi, cos psi of the fused yaw estimate                    | -     |
+    | 20-   | previous (clipped) action, act_dim entries                    | -     |
+    | last 3| residual only: baseline command in thrust_torque action units | -     |
+
+    obs_dim = 20 + act_dim (+ 3 for residual): motor 22, thrust_torque 23, residual 26. More or
+    fewer look-ahead times (``lookahead``) add or remove three entries each after index 5.
+
+    ## Rewards
+
+    Bounded, from the true state after the step; every term is in ``info``:
+
+    * ``reward_tracking`` = exp(-|p - p_ref| / tracking_scale), in (0, 1];
+    * ``reward_effort`` = -effort_weight * mean((a - a_hover)^2), a_hover the action that holds
+      hover (residual: 0), in [-4 effort_weight, 0];
+    * ``reward_tilt`` = -tilt_weight * (1 - z_b . e_3), in [-2 tilt_weight, 0].
+
+    ``reward = reward_tracking + reward_effort + reward_tilt``.
+
+    ## Starting State
+
+    ``start`` (reset option ``"start"`` overrides it; all uniform draws from ``np_random``):
+
+    * ``"hover"``: at the reference's start point (at least 0.3 m up) + U(-0.1, 0.1) m per axis,
+      velocity U(-0.1, 0.1) m/s, roll / pitch U(-0.05, 0.05) rad, yaw U(-pi, pi), spin
+      Omega_z* x U(0.9, 1.1), motors at hover thrust;
+    * ``"launch_platform"``: on the paper's spinning platform on the floor below the reference
+      start, spun at 10 rad/s (paper), motors off; released once the thrust exceeds the weight;
+    * ``"hand_throw"``: 1 m up (or the reference height) +-0.2 m, thrown at U(0.5, 1.5) m/s in a
+      random horizontal direction and U(0, 0.5) m/s up, roll / pitch U(-0.3, 0.3) rad, roll /
+      pitch rates U(-1, 1) rad/s, spin U(22, 30) rad/s (paper: ~26 rad/s), motors at hover thrust.
+
+    ``reset(options=...)`` overrides: ``position`` (3,) m, ``velocity`` (3,) m/s, ``tilt`` (roll,
+    pitch) rad, ``yaw`` rad, ``yaw_rate`` rad/s (body z), ``start``. Unknown options raise
+    ``ValueError`` listing the valid ones.
+
+    ## Episode End
+
+    * Termination: a crash (a foot hits the floor faster than 1 m/s), leaving the arena
+      (|x| > 1.5 m, |y| > 1.5 m or z > 2.5 m by default, ``arena``), flipping (tilt beyond
+      ``max_tilt``, default 90 deg), or a non-finite simulation state (``info["nonfinite"]``);
+      ``info`` says which (``crashed``, ``out_of_arena``, ``flipped``).
+    * Truncation: the time limit only (``episode_length`` s, default 10 s, 25 s for the paper's
+      phased flights ``hover``, ``circle``, ``ellipse``, ``figure8``).
+
+    ## Arguments
+
+    ``gymnasium.make("SplitFlyer/Bicopter-v0", **kwargs)``:
+
+    | Argument            | Default          | Meaning                                                       |
+    |---------------------|------------------|---------------------------------------------------------------|
+    | module              | "cw"             | "cw" (delta = +1) or "ccw" (delta = -1)                       |
+    | task                | "hover"          | "hover" (hold ``hover_position``) or "track"                  |
+    | trajectory          | "circle" (track) | any name of ``splitflyer_env.trajectories.TRAJECTORY_NAMES``: |
+    |                     |                  | paper flights "circle" / "ellipse" (25 s, take-off to         |
+    |                     |                  | landing), endless "circle_loop" ..., "random" (training)      |
+    | trajectory_kwargs   | {}               | passed to ``make_trajectory``                                 |
+    | hover_position      | (0, 0, 1)        | m, the hover task's set point                                 |
+    | start               | see above        | "hover" (phased flights: "launch_platform")                   |
+    | action_type         | "thrust_torque"  | "motor", "thrust_torque", "residual"                          |
+    | sensor_noise        | True             | True: ``SensorParams()`` (noise, 10 ms mocap latency, gyro    |
+    |                     |                  | bias and range); False: perfect sensors; or a SensorParams    |
+    | domain_randomization| False            | True, a dict of overrides, or a ``DomainRandomization``       |
+    |                     |                  | (ranges in :class:`~splitflyer_env.envs.DomainRandomization`) |
+    | episode_length      | 10 s / 25 s      | time limit, s (or ``max_episode_steps``)                      |
+    | lookahead           | (0.25, 0.5)      | s, reference look-ahead times in the observation              |
+    | control_hz          | 100              | agent / ground-station rate (physics 1 kHz, board 200 Hz)     |
+    | tracking_scale      | 0.2              | m, length scale of ``reward_tracking``                        |
+    | effort_weight       | 0.05             | weight of ``reward_effort``                                   |
+    | tilt_weight         | 0.1              | weight of ``reward_tilt``                                     |
+    | arena               | (1.5, 1.5, 2.5)  | m, half-x, half-y, height of the arena                        |
+    | max_tilt            | pi / 2           | rad, tilt that ends the episode                               |
+    | residual_scale      | 0.25             | residual range as a fraction of the thrust_torque range       |
+    | baseline_gains      | None             | ``BicopterGains`` of the residual's baseline                  |
+    | params              | None             | a ``BicopterParams`` to fly instead of the nominal module     |
+    | render_mode         | None             | "rgb_array" (uint8 (H, W, 3), headless) or "human"            |
+    | render_size         | (400, 400)       | frame width, height in pixels                                 |
+
+    Unknown arguments raise ``ValueError`` (also a ``TypeError``) listing the valid ones.
+
+    ``env.unwrapped.params`` is the nominal parameter dataclass, ``env.unwrapped.episode_params``
+    this episode's (randomised) one, ``env.unwrapped.state`` the read-only true state
+    (``position``, ``velocity``, ``quaternion`` (w, x, y, z), ``body_rates``; SI units).
+
+    Seeding: ``reset(seed=s)`` seeds ``np_random``, which draws everything of the episode (start,
+    random reference, randomisation, keys of the sensor-noise and gust streams). World i of
+    ``gymnasium.make_vec(..., num_envs=N)`` reset with seed s behaves exactly like this env reset
+    with seed s + i.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    vehicle = "bicopter"
+
+    def __init__(self, render_mode: str | None = None, module: str = "cw", **kwargs):
+        super().__init__(render_mode=render_mode, module=module, **kwargs)

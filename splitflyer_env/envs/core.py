@@ -1,0 +1,520 @@
+"""The one batched task engine behind every SplitFlyer env (single env = one world).
+
+:class:`FlightTaskCore` holds a :class:`~splitflyer_env.rig.FlightRig` of N worlds and does,
+for all worlds at once: reset of any subset of worlds (start state, reference, domain
+randomisation, random streams), action -> command, reward and termination from the true state,
+and the observation from the rig's measurement. The single env (N = 1), the Gymnasium vector env
+and the stable-baselines3 adapter only arrange these calls.
+
+Per-step order (every mode)::
+
+    act(actions)      clip, map, one control period of the rig (physics + on-board loop)
+    evaluate()        reference at the new time, reward terms, terminated / truncated (true state)
+    [reset_worlds()]  worlds being (auto)reset: new start state, reference, randomisation
+    sense()           the rig's mocap sample of this tick -> observations (reset worlds: initial)
+
+Randomness is per world: world w's reset draws come from the ``numpy.random.Generator`` passed
+for it (the single env's ``np_random``; the vector env's world-w generator), in a fixed order
+(random reference, start state, domain randomisation, two stream keys), and its sensor noise and
+gusts from streams keyed by those draws (:mod:`splitflyer_env.envs._rng`). So world w of a batch
+evolves exactly as a single env given the same generator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .. import dynamics
+from ..params import BicopterParams, QuadParams
+from ..rig import FlightRig, Measurement
+from ..sensors import SensorParams
+from ..sim import NonFiniteStateError, quat_from_euler, quat_to_rot, yaw_of
+from ..trajectories import make_trajectory
+from . import _kernels as K
+from ._rng import PerWorldNormal, gust_step
+from .config import RESET_OPTIONS, STARTS, EnvConfig, check_known
+
+MOTOR, THRUST_TORQUE, RESIDUAL = "motor", "thrust_torque", "residual"
+
+
+def _hover_start_height() -> float:
+    return 0.3  # m: a "hover" start is never placed lower than this (reference on the floor)
+
+
+class FlightTaskCore:
+    """Batched task engine: N worlds of one vehicle, task, action type (see module docstring).
+
+    Attributes (leading world axis N): ``obs`` (N, obs_dim) float32 observations of the last
+    :meth:`sense`; ``ev`` (N, EV_SIZE) reward terms / flags of the last :meth:`evaluate`;
+    ``terminated``, ``truncated`` (N,) bool; ``step_count`` (N,) control steps since reset;
+    ``ref`` (N, 9) reference p, v, a at the current time; ``action`` (N, act_dim) last clipped action.
+    """
+
+    def __init__(self, cfg: EnvConfig, num_worlds: int):
+        if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_worlds!r}")
+        self.cfg = cfg
+        self.N = n = int(num_worlds)
+        self.params = p = cfg.params
+        self.is_quad = isinstance(p, QuadParams)
+        self.noise = PerWorldNormal(n)
+        dr = cfg.domain_randomization
+        max_latency = max(cfg.sensors.mocap_latency, dr.mocap_latency[1]) if dr is not None else None
+        self.rig = FlightRig(p, n, rates=cfg.rates, sensors=cfg.sensors, rng=self.noise, max_mocap_latency=max_latency)
+        self.sim = self.rig.sim
+        self.dt = cfg.control_dt
+        self.max_steps = cfg.max_episode_steps
+        self._all = np.arange(n, dtype=np.int64)
+
+        # ----------------------------------------------------------- reference
+        self.lookahead = np.asarray(cfg.lookahead_steps, dtype=np.int64)
+        n_la = len(self.lookahead)
+        self.ref = np.zeros((n, 9))
+        self.ref_la = np.zeros((n, n_la, 3))
+        if cfg.trajectory == "random":
+            self.traj = make_trajectory("random", num_worlds=n, rng=np.random.default_rng(0), **cfg.trajectory_kwargs)
+            self.table = None
+        else:
+            self.traj = make_trajectory(cfg.trajectory, **cfg.trajectory_kwargs)
+            t = np.arange(self.max_steps + int(self.lookahead.max(initial=0)) + 1) * self.dt
+            pva = self.traj(t)
+            self.table = np.ascontiguousarray(np.concatenate(pva, axis=1))
+        self._ref_stale = True
+
+        # ----------------------------------------------------------- actions
+        self.action_type = cfg.action_type
+        fmax = p.max_thrust
+        n_rot = p.num_rotors
+        self.n_rotors = n_rot
+        if self.is_quad:
+            # thrust_torque scales: collective thrust 0..4 fmax; |tau_xy| <= l fmax / 2; |tau_z| <= c fmax
+            tt_scale = np.array([2 * fmax, 0.5 * p.arm_length * fmax, 0.5 * p.arm_length * fmax, p.torque_coeff * fmax])
+            tt_offset = np.array([2 * fmax, 0.0, 0.0, 0.0])
+            from ..controllers.quad import allocation_matrix
+
+            self.mixer = np.linalg.inv(allocation_matrix(p))
+        else:
+            # thrust_torque scales: collective thrust 0..2 fmax; |tau_x|, |tau_y| <= l fmax / 4
+            tt_scale = np.array([fmax, 0.25 * p.arm_length * fmax, 0.25 * p.arm_length * fmax])
+            tt_offset = np.array([fmax, 0.0, 0.0])
+            self.mixer = None
+        self.tt_scale, self.tt_offset = tt_scale, tt_offset
+        hover_T = p.weight
+        if self.action_type == MOTOR:
+            self.act_dim = n_rot
+            self.a_scale = np.full(n_rot, 0.5 * fmax)
+            self.a_offset = np.full(n_rot, 0.5 * fmax)
+            self.a_hover = np.full(n_rot, 2 * p.hover_thrust_per_motor / fmax - 1.0)
+            self.a_idle = np.full(n_rot, -1.0)
+        elif self.action_type == THRUST_TORQUE:
+            self.act_dim = len(tt_scale)
+            self.a_scale, self.a_offset = tt_scale.copy(), tt_offset.copy()
+            self.a_hover = np.zeros(self.act_dim)
+            self.a_hover[0] = (hover_T - tt_offset[0]) / tt_scale[0]
+            self.a_idle = np.zeros(self.act_dim)
+            self.a_idle[0] = -1.0
+        else:
+            self.act_dim = len(tt_scale)
+            self.a_scale = cfg.residual_scale * tt_scale
+            self.a_offset = np.zeros(self.act_dim)
+            self.a_hover = np.zeros(self.act_dim)
+            self.a_idle = np.zeros(self.act_dim)
+        self.action = np.zeros((n, self.act_dim))
+        self.u = np.zeros((n, self.act_dim))
+        self.base_u = np.zeros((n, self.act_dim if self.action_type == RESIDUAL else 0))
+        # what prepare_action adds to offset + scale * a: the baseline command (residual) or zeros
+        # (the quadcopter's baseline adds its command at every on-board tick instead)
+        add_base = self.action_type == RESIDUAL and not self.is_quad
+        self._base = self.base_u if add_base else np.zeros((n, self.act_dim))
+        self.motor_u = np.zeros((n, n_rot))
+        self.controller = self._make_controller() if self.action_type == RESIDUAL else None
+
+        # ----------------------------------------------------------- observation / evaluation
+        self.obs_dim = 6 + 3 * n_la + 3 + 3 + 2 + self.act_dim + self.base_u.shape[1]
+        self.obs = np.zeros((n, self.obs_dim), dtype=np.float32)
+        self.ev = np.zeros((n, K.EV_SIZE))
+        self.nonfinite = np.zeros(n, dtype=bool)
+        self.step_count = np.zeros(n, dtype=np.int64)
+        m = self.act_dim
+        mb = self.base_u.shape[1]
+        c = np.zeros(K.consts_size(m, mb))
+        c[K.C_TRACK_SCALE] = cfg.tracking_scale
+        c[K.C_EFFORT_W] = cfg.effort_weight
+        c[K.C_TILT_W] = cfg.tilt_weight
+        c[K.C_ARENA_X], c[K.C_ARENA_Y], c[K.C_ARENA_Z] = cfg.arena
+        c[K.C_COS_TILT] = math.cos(cfg.max_tilt)
+        c[K.C_MAX_STEPS] = self.max_steps
+        c[K.C_ACT_DIM] = m
+        c[K.C_DT] = self.dt
+        c[K.C_VEC : K.C_VEC + m] = self.a_hover
+        c[K.C_VEC + m : K.C_VEC + m + mb] = tt_scale[:mb]
+        c[K.C_VEC + m + mb : K.C_VEC + m + 2 * mb] = tt_offset[:mb]
+        self.consts = c
+        self._no_table = np.zeros((0, 9))
+        # crash flags: a view of the simulator's latched diagnostics (read each step without a copy)
+        diag = getattr(self.sim, "_diag", None)
+        self._crashed_view = diag[:, dynamics.DG_CRASHED] if diag is not None else None
+        self.start_names = [cfg.start] * n
+
+        # ----------------------------------------------------------- disturbances / randomisation
+        self.dr = dr
+        self.wind_const = np.zeros((n, 3))
+        self.gust = np.zeros((n, 3))
+        self.gust_std = np.zeros(n)
+        self.gust_state = np.zeros(n, dtype=np.uint64)
+        self._gust_decay = math.exp(-self.dt / dr.gust_tau) if dr is not None else 0.0
+        self._gusts = dr is not None and dr.gust_std[1] > 0
+        self.world_params: list[BicopterParams | QuadParams] = [p] * n
+        self.world_sensors: list[SensorParams] = [cfg.sensors] * n
+        self.meas: Measurement | None = None
+
+    # ================================================================= construction helpers
+    def _make_controller(self):
+        if self.is_quad:
+            return _QuadResidualBaseline(self.params, self.N, self.cfg.rates, self.cfg.baseline_gains)
+        from ..controllers.bicopter import BicopterController
+
+        # no wrong-module check: a residual policy may spin the module backwards before it learns
+        return BicopterController(
+            self.params, num_worlds=self.N, gains=self.cfg.baseline_gains,
+            control_hz=self.cfg.rates.control_hz, spin_check_rate=math.inf,
+        )
+
+    # ================================================================= reset
+    def reset_worlds(self, worlds, rngs, options: dict | None = None) -> None:
+        """Start new episodes in ``worlds`` (indices), drawing from ``rngs[j]`` for ``worlds[j]``.
+
+        ``options`` (see :data:`~splitflyer_env.envs.config.RESET_OPTIONS`) override the drawn
+        start; each value is one value for all these worlds or one row per world of the batch.
+        """
+        idx = np.asarray(worlds, dtype=np.int64).reshape(-1)
+        k = len(idx)
+        if k == 0:
+            return
+        options = {} if options is None else dict(options)
+        check_known("reset options", options, RESET_OPTIONS)
+        start = options.get("start", self.cfg.start)
+        if start not in STARTS:
+            raise ValueError(f"reset option start must be one of {list(STARTS)}, got {start!r}")
+        if self.table is None:
+            for w, rng in zip(idx, rngs):
+                self.traj.resample([int(w)], rng)
+            p0 = self.traj(np.zeros(self.N))[0][idx]
+        else:
+            p0 = np.broadcast_to(self.table[0, 0:3], (k, 3))
+        pos = np.empty((k, 3))
+        vel = np.empty((k, 3))
+        rpy = np.empty((k, 3))
+        rates = np.empty((k, 3))
+        keys = np.empty((k, 2), dtype=np.uint64)
+        drs = []
+        for j, rng in enumerate(rngs):
+            pos[j], vel[j], rpy[j], rates[j] = self._draw_start(rng, start, p0[j])
+            drs.append(self._draw_randomization(rng) if self.dr is not None else None)
+            keys[j] = rng.integers(0, 2**63, size=2, dtype=np.int64).astype(np.uint64)
+        self._apply_overrides(options, idx, pos, vel, rpy, rates)
+        on_platform = start == "launch_platform"
+        if on_platform:
+            # the platform holds the robot upright on the floor at its spin
+            feet_z = -float(np.min(self.sim.feet[:, 2]))
+            pos[:, 2] = feet_z
+        quat = quat_from_euler(rpy[:, 0], rpy[:, 1], rpy[:, 2])
+        hover_f = self.params.hover_thrust_per_motor
+        thrusts = np.zeros((k, self.n_rotors)) if on_platform else np.full((k, self.n_rotors), hover_f)
+        for j, w in enumerate(idx):
+            self._apply_randomization(int(w), drs[j])
+        self.noise.seed_worlds(idx, keys[:, 0])
+        self.gust_state[idx] = keys[:, 1]
+        with self.noise.resetting(idx):
+            self.rig.reset(
+                idx, position=pos, velocity=vel, quaternion=quat, body_rates=rates, thrusts=thrusts,
+                on_platform=on_platform, platform_target=rates[:, 2] if on_platform else 0.0,
+            )
+        self.sim.wind[idx] = self.wind_const[idx]
+        self.gust[idx] = 0.0
+        self.step_count[idx] = 0
+        self.action[idx] = self.a_idle if on_platform else self.a_hover
+        self.nonfinite[idx] = False
+        for w in idx:
+            self.start_names[int(w)] = start
+        if self.controller is not None:
+            self.controller.reset(idx)
+            self.base_u[idx] = 0.0
+        self._ref_stale = True
+
+    def _draw_start(self, rng: np.random.Generator, start: str, p0: np.ndarray):
+        """Random start state (position, velocity, roll/pitch/yaw, body rates) of one world.
+
+        Ranges (uniform): see the env docstrings ("Starting State").
+        """
+        p = self.params
+        spin = 0.0 if self.is_quad else float(p.spin_dir)
+        # the bicopter spins anyway; the quadcopter's weak yaw axis starts near the baseline's yaw 0
+        yaw = rng.uniform(-0.2, 0.2) if self.is_quad else rng.uniform(-math.pi, math.pi)
+        if start == "hover":
+            pos = p0 + rng.uniform(-0.1, 0.1, 3)
+            pos[2] = max(pos[2], _hover_start_height())
+            vel = rng.uniform(-0.1, 0.1, 3)
+            tilt = rng.uniform(-0.05, 0.05, 2)
+            if self.is_quad:
+                wz = rng.uniform(-0.2, 0.2)
+            else:
+                wz = p.omega_z_star * rng.uniform(0.9, 1.1)
+            wxy = np.zeros(2)
+        elif start == "launch_platform":
+            pos = p0.copy()
+            vel = np.zeros(3)
+            tilt = np.zeros(2)
+            wz = spin * 10.0  # paper: the platform spins the bicopter to ~10 rad/s; the quad does not spin
+            wxy = np.zeros(2)
+        else:  # hand_throw
+            pos = p0 + rng.uniform(-0.2, 0.2, 3)
+            pos[2] = max(p0[2], 1.0) + rng.uniform(-0.2, 0.2)
+            heading = rng.uniform(-math.pi, math.pi)
+            speed = rng.uniform(0.5, 1.5)
+            vel = np.array([speed * math.cos(heading), speed * math.sin(heading), rng.uniform(0.0, 0.5)])
+            tilt = rng.uniform(-0.3, 0.3, 2)
+            wxy = rng.uniform(-1.0, 1.0, 2)
+            wz = rng.uniform(-2.0, 2.0) if self.is_quad else spin * rng.uniform(22.0, 30.0)  # paper: ~26 rad/s
+        return pos, vel, np.array([tilt[0], tilt[1], yaw]), np.array([wxy[0], wxy[1], wz])
+
+    def _apply_overrides(self, options, idx, pos, vel, rpy, rates) -> None:
+        def value(name, shape):
+            v = np.asarray(options[name], dtype=float)
+            if v.shape == shape:
+                v = np.broadcast_to(v, (len(idx), *shape))
+            elif v.shape == (self.N, *shape):
+                v = v[idx]
+            else:
+                want = f"{shape}" + (f" or {(self.N, *shape)}" if self.N > 1 else "")
+                raise ValueError(f"reset option {name} must have shape {want}, got {v.shape}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"reset option {name} contains non-finite values: {v[~np.isfinite(v)][:4]}")
+            return v
+
+        if "position" in options:
+            pos[:] = value("position", (3,))
+        if "velocity" in options:
+            vel[:] = value("velocity", (3,))
+        if "tilt" in options:
+            rpy[:, 0:2] = value("tilt", (2,))
+        if "yaw" in options:
+            rpy[:, 2] = value("yaw", ())
+        if "yaw_rate" in options:
+            rates[:, 2] = value("yaw_rate", ())
+
+    # ----------------------------------------------------------------- domain randomisation
+    def _draw_randomization(self, rng: np.random.Generator) -> dict:
+        dr = self.dr
+        u = rng.uniform
+        out = dict(
+            mass=u(*dr.mass), inertia=u(*dr.inertia, 3), torque_coeff=u(*dr.torque_coeff),
+            drag_h=u(*dr.drag), drag_v=u(*dr.drag), motor_tau=u(*dr.motor_tau), max_thrust=u(*dr.max_thrust),
+            latency=u(*dr.mocap_latency), noise=u(*dr.sensor_noise), wind_speed=u(*dr.wind_speed), wind_dir=u(-math.pi, math.pi),
+            gust_std=u(*dr.gust_std),
+        )
+        return out
+
+    def _module(self, m: BicopterParams, d: dict) -> BicopterParams:
+        return m.replace(
+            mass=m.mass * d["mass"], inertia=tuple(np.asarray(m.inertia) * d["inertia"]),
+            torque_coeff=m.torque_coeff * d["torque_coeff"], drag_h=m.drag_h * d["drag_h"],
+            drag_v=m.drag_v * d["drag_v"], motor_tau=m.motor_tau * d["motor_tau"],
+            max_thrust=m.max_thrust * d["max_thrust"],
+        )
+
+    def _apply_randomization(self, w: int, d: dict | None) -> None:
+        if d is None:
+            return
+        p = self.params
+        wp = p.replace(cw=self._module(p.cw, d), ccw=self._module(p.ccw, d)) if self.is_quad else self._module(p, d)
+        self.sim.set_params(wp, [w])
+        self.world_params[w] = wp
+        sp = self.cfg.sensors
+        k = d["noise"]
+        ws = dataclasses.replace(
+            sp, mocap_latency=d["latency"], mocap_pos_std=k * sp.mocap_pos_std, mocap_att_std=k * sp.mocap_att_std,
+            gyro_std=k * sp.gyro_std, gyro_bias_std=k * sp.gyro_bias_std,
+        )
+        self.rig.set_sensor_params(ws, [w])
+        self.world_sensors[w] = ws
+        self.wind_const[w] = d["wind_speed"] * np.array([math.cos(d["wind_dir"]), math.sin(d["wind_dir"]), 0.0])
+        self.gust_std[w] = d["gust_std"]
+
+    # ================================================================= stepping
+    def act(self, actions: np.ndarray) -> None:
+        """Validate, clip and apply ``actions`` (N, act_dim) for one control period.
+
+        A single world may pass a 1-D (act_dim,) float32 / float64 array (no copy made).
+        """
+        a = actions
+        if type(a) is not np.ndarray or a.dtype.char not in "fd" or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a, dtype=np.float64)
+        if a.ndim == 1:
+            bad = K.prepare_action_1(a, self.a_scale, self.a_offset, self._base, self.action, self.u, self.step_count)
+        else:
+            bad = K.prepare_action(a, self.a_scale, self.a_offset, self._base, self.action, self.u, self.step_count)
+        if bad >= 0:
+            w, i = divmod(int(bad), self.act_dim)
+            where = f"action[{i}]" if self.N == 1 else f"action[{w}, {i}]"
+            raise ValueError(f"{where} is {a.reshape(-1)[bad]!r}: actions must be finite")
+        try:
+            if self.action_type == MOTOR:
+                self.rig.step_motors(self.u)
+            elif self.controller is not None and self.is_quad:
+                # the baseline's attitude loop runs at every on-board tick; the residual is held
+                self.rig.step_onboard(self._quad_residual_law)
+            elif self.is_quad:
+                K.mix(self.u, self.mixer, self.motor_u)
+                self.rig.step_motors(self.motor_u)
+            else:
+                self.rig.step_thrust_torque(self.u[:, 0], self.u[:, 1:])
+        except NonFiniteStateError as err:
+            # those worlds are frozen at their last finite state; they terminate this step
+            self.nonfinite[err.worlds] = True
+        if self._gusts:
+            gust_step(self.gust_state, self.wind_const, self.gust, self.gust_std, self._gust_decay, self.sim.wind)
+        self._ref_stale = True
+
+    def _update_reference(self) -> None:
+        if self.table is not None:
+            K.lookup_reference(self.table, self.step_count, self.lookahead, self.ref, self.ref_la)
+        else:
+            t = self.step_count * self.dt
+            p, v, a = self.traj(t)
+            self.ref[:, 0:3], self.ref[:, 3:6], self.ref[:, 6:9] = p, v, a
+            for j, la in enumerate(self.lookahead):
+                self.ref_la[:, j] = self.traj(t + la * self.dt)[0]
+        self._ref_stale = False
+
+    def _crashed(self) -> np.ndarray:
+        c = self._crashed_view
+        return c if c is not None else self.sim.crashed.astype(float)
+
+    @property
+    def terminated(self) -> np.ndarray:
+        """(N,) bool: crash, arena, flip or non-finite state at the last evaluation."""
+        return self.ev[:, K.EV_TERM] > 0.0
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """(N,) bool: the time limit was reached at the last evaluation."""
+        return self.ev[:, K.EV_TRUNC] > 0.0
+
+    def evaluate(self) -> None:
+        """Reference at the current time, reward terms and flags (``ev``) from the true state."""
+        if self.table is None and self._ref_stale:
+            self._update_reference()
+        table = self._no_table if self.table is None else self.table
+        K.evaluate(table, self.lookahead, self.ref, self.ref_la, self.sim.state, self._crashed(), self.nonfinite,
+                   self.action, self.consts, self.step_count, self.ev)
+        self._ref_stale = False
+
+    def _measure(self) -> Measurement:
+        meas = self.rig.measure()
+        self.meas = meas
+        return meas
+
+    def _run_baseline(self, meas: Measurement) -> None:
+        r = self.ref
+        if self.is_quad:
+            self.controller.update(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9])
+            self.base_u[:] = self.controller.last
+            return
+        T, tau = self.controller(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9])
+        self.base_u[:, 0] = T
+        self.base_u[:, 1:] = tau
+
+    def _quad_residual_law(self, gyro, psi) -> np.ndarray:
+        return self.controller.motors(gyro, self.u)
+
+    def sense(self) -> None:
+        """The rig's measurement of this control tick -> ``obs`` of every world."""
+        if self._ref_stale:
+            self._update_reference()
+        meas = self._measure()
+        if self.controller is not None:
+            self._run_baseline(meas)
+        K.observe(meas.position, meas.velocity, meas.rotation, meas.gyro, meas.psi, self.ref, self.ref_la,
+                  self.action, self.base_u, self.consts, self._all, self.obs)
+
+    def evaluate_sense(self) -> None:
+        """:meth:`evaluate` and :meth:`sense` in one pass (valid when no world resets between them:
+        the measurement does not touch the true state)."""
+        meas = self._measure()
+        if self.controller is not None or self.table is None:
+            self._update_reference()
+            table = self._no_table
+            if self.controller is not None:
+                self._run_baseline(meas)
+        else:
+            table = self.table
+        K.evaluate_observe(table, self.lookahead, self.ref, self.ref_la, self.sim.state, self._crashed(),
+                           self.nonfinite, self.action, self.consts, self.step_count, self.ev,
+                           meas.position, meas.velocity, meas.rotation, meas.gyro, meas.psi, self.base_u, self.obs)
+        self._ref_stale = False
+
+    def true_observation(self, worlds) -> np.ndarray:
+        """Observations of ``worlds`` built from the true state instead of the sensors (k, obs_dim).
+
+        Used for the final observation of a same-step autoreset, where the rig cannot take a
+        second sample of only some worlds (the residual baseline command is the last one sent).
+        """
+        idx = np.asarray(worlds, dtype=np.int64)
+        x = self.sim.state
+        q = x[:, 6:10] / np.linalg.norm(x[:, 6:10], axis=1, keepdims=True)
+        rot = quat_to_rot(q)
+        gyro = np.ascontiguousarray(x[:, None, 10:13])
+        psi = yaw_of(q)
+        out = np.zeros((len(idx), self.obs_dim), dtype=np.float32)
+        K.observe(np.ascontiguousarray(x[:, 0:3]), np.ascontiguousarray(x[:, 3:6]), rot, gyro, psi, self.ref,
+                  self.ref_la, self.action, self.base_u, self.consts, idx, out)
+        return out
+
+    # ================================================================= info
+    @property
+    def time(self) -> np.ndarray:
+        return self.step_count * self.dt
+
+
+class _QuadResidualBaseline:
+    """The quadcopter baseline for residual actions: the paper's decentralised deployment.
+
+    One :class:`~splitflyer_env.controllers.quad.QuadController` per module (own gyro, own
+    integrator and attitude estimate, own two motors), the ground-station part at the control
+    rate and the attitude loop at every on-board tick. The residual ``du`` (T, M) is added to each
+    module's (T, M) before its mixer, so ``du = 0`` is exactly
+    :class:`~splitflyer_env.controllers.quad.DecentralizedQuadController`. ``last`` holds the
+    mean of the two modules' (T, M) at the latest on-board tick (zeros after a reset).
+    """
+
+    def __init__(self, params: QuadParams, num_worlds: int, rates, gains):
+        from ..controllers.quad import MODULE_MOTORS, DecentralizedQuadController, quad_mixer
+
+        self._motors = MODULE_MOTORS
+        self._mixer = quad_mixer
+        self.params = params
+        self.ctrl = DecentralizedQuadController(params, num_worlds, gains, rates.control_hz, rates.onboard_hz)
+        self.last = np.zeros((num_worlds, 4))
+        self._out = np.zeros((num_worlds, 4))
+
+    def reset(self, worlds) -> None:
+        self.ctrl.reset(worlds)
+        self.last[worlds] = 0.0
+
+    def update(self, meas: Measurement, p_d, v_d, a_d) -> None:
+        self.ctrl.update(meas, p_d, v_d, a_d)
+
+    def motors(self, gyro, du) -> np.ndarray:
+        out = np.empty_like(self._out)
+        self.last[:] = 0.0
+        for k, module in enumerate(self.ctrl.modules):
+            T, M = module.thrust_torque(gyro[:, k])
+            self.last[:, 0] += 0.5 * T
+            self.last[:, 1:] += 0.5 * M
+            f = self._mixer(self.params, T + du[:, 0], M + du[:, 1:])
+            out[:, self._motors[k]] = f[:, self._motors[k]]
+        return out

@@ -1,0 +1,74 @@
+"""``SplitFlyer/Quadcopter-v0``: the two modules attached as one quadcopter, one agent."""
+
+from __future__ import annotations
+
+from .base import SplitFlyerEnv
+
+
+class QuadcopterEnv(SplitFlyerEnv):
+    """The SplitFlyer in quadcopter mode (55.1 g, CW and CCW modules crossed, 45 mm apart) as one
+    agent: hover or track a reference.
+
+    ## Description
+
+    A conventional quadrotor built from the two bicopter modules (paper, "Quadcopter Mode"). Motor
+    order: 0, 1 = the CW module's propellers (sigma +1, -1), 2, 3 = the CCW module's. Both
+    flight boards have a gyro; the observation uses their mean. Physics at 1 kHz, agent at 100 Hz,
+    the same sensors as the bicopter env.
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``. Values outside [-1, 1] are clipped; a wrong shape or a NaN /
+    inf raises ``ValueError``. Held for one control period (10 ms).
+
+    ``action_type="motor"``: thrust command of motor i = (a_i + 1) / 2 * max_thrust, N.
+
+    ``action_type="thrust_torque"`` (default): collective thrust and body torques, mixed into the
+    four motor thrusts by the exact allocation of the rotor geometry:
+
+    | Num | Action                 | Maps to                                   | Unit |
+    |-----|------------------------|-------------------------------------------|------|
+    | 0   | collective thrust      | 2 (a + 1) max_thrust (0 .. 4 f_max)       | N    |
+    | 1   | body torque tau_x      | a * l * max_thrust / 2 (6.6 mN m)         | N m  |
+    | 2   | body torque tau_y      | a * l * max_thrust / 2                    | N m  |
+    | 3   | body torque tau_z      | a * c * max_thrust (1.3 mN m)             | N m  |
+
+    ``action_type="residual"``: the same four channels added to the built-in Mellinger-style
+    baseline's command (nominal parameters), scaled by ``residual_scale`` times the thrust_torque
+    ranges; action 0 is exactly the baseline.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (obs_dim,), float32)``, SI units, world frame unless stated; with the default
+    two look-ahead times:
+
+    | Num   | Observation                                                   | Unit  |
+    |-------|---------------------------------------------------------------|-------|
+    | 0-2   | position error p_meas - p_ref(t)                              | m     |
+    | 3-5   | velocity error v_meas - v_ref(t)                              | m/s   |
+    | 6-8   | reference look-ahead p_ref(t + 0.25 s) - p_ref(t)             | m     |
+    | 9-11  | reference look-ahead p_ref(t + 0.5 s) - p_ref(t)              | m     |
+    | 12-14 | thrust axis z_b in the world frame                            | -     |
+    | 15-17 | body rates, mean of the two boards' gyros                     | rad/s |
+    | 18-19 | sin psi, cos psi of the fused yaw estimate                    | -     |
+    | 20-23 | previous (clipped) action                                     | -     |
+    | 24-27 | residual only: baseline command in thrust_torque action units | -     |
+
+    obs_dim = 24 (28 for residual). The quadcopter baseline's attitude loop runs on board at every
+    200-Hz tick, so its "command" entries are the latest tick's (T, M), the mean of the two
+    modules' laws (all -1 / 0 right after a reset).
+
+    ## Rewards, Starting State, Episode End, Arguments
+
+    As :class:`~splitflyer_env.envs.bicopter.BicopterEnv` (no ``module`` argument; ``params`` is a
+    ``QuadParams``), except for the start attitude: yaw U(-0.2, 0.2) rad in every start (the
+    quadcopter's yaw axis is weak, c = 6 mm, and its reference yaw is 0); ``"hover"`` yaw rate
+    U(-0.2, 0.2) rad/s; the launch platform does not spin the quadcopter; ``"hand_throw"`` yaw
+    rate U(-2, 2) rad/s.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    vehicle = "quadcopter"

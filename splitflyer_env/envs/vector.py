@@ -1,0 +1,234 @@
+"""Native vector envs: N worlds stepped by one batched call (``gymnasium.make_vec``'s entry point).
+
+``gymnasium.make_vec("SplitFlyer/Bicopter-v0", num_envs=N)`` builds a :class:`BicopterVectorEnv`
+running the same :class:`~splitflyer_env.envs.core.FlightTaskCore` as the single env, with N
+worlds. It returns exactly what ``gymnasium.vector.SyncVectorEnv`` over N single envs returns
+(observations, rewards, terminations, truncations and the masked ``info`` arrays), only faster:
+
+* seeding: ``reset(seed=s)`` gives world i the seed ``s + i`` (a list gives one seed per world),
+  so world i behaves exactly like a single env reset with ``seed=s + i``; ``reset()`` without a
+  seed continues every world's generator, as a single env does;
+* autoreset (``metadata["autoreset_mode"]``): ``NEXT_STEP`` (default, as Gymnasium's vector
+  envs): the step after a world ended resets it, ignores its action and returns its initial
+  observation with reward 0, ``terminated = truncated = False`` and the reset ``info``;
+  ``SAME_STEP`` (``autoreset_mode="SameStep"``): an ended world is reset in the same step; its
+  last observation and info are in ``info["final_obs"]`` / ``info["final_info"]``. The rig takes
+  one sensor sample of all worlds per step, so in this mode ``final_obs`` is built from the true
+  final state (noise-free, no latency) -- used by learners only to bootstrap values at
+  truncation. ``DISABLED`` is not supported (a partial reset needs a sensor sample of only
+  those worlds).
+
+The episode time limit (``episode_length`` / ``max_episode_steps``) is applied by the env
+itself; ``make_vec`` adds no ``TimeLimit``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _kernels as K
+from .config import check_known, config_arg_names, make_config
+from .core import FlightTaskCore
+from .render import WorldRenderer
+from .state import VehicleState
+
+_STEP_FLOAT_KEYS = (("reward_tracking", K.EV_TRACK), ("reward_effort", K.EV_EFFORT), ("reward_tilt", K.EV_TILT),
+                    ("position_error", K.EV_POS_ERR))
+_STEP_BOOL_KEYS = (("crashed", K.EV_CRASH), ("out_of_arena", K.EV_ARENA), ("flipped", K.EV_FLIP),
+                   ("nonfinite", K.EV_NONFINITE))
+
+
+def _parse_autoreset(mode) -> AutoresetMode:
+    if isinstance(mode, AutoresetMode):
+        m = mode
+    else:
+        try:
+            m = AutoresetMode(mode)
+        except ValueError:
+            valid = [x.value for x in AutoresetMode]
+            raise ValueError(f"autoreset_mode must be an AutoresetMode or one of {valid}, got {mode!r}") from None
+    if m == AutoresetMode.DISABLED:
+        raise ValueError("autoreset_mode DISABLED is not supported; use NEXT_STEP (default) or SAME_STEP")
+    return m
+
+
+class SplitFlyerVectorEnv(VectorEnv):
+    """Base of the native vector envs (see the module docstring; single-env docs for the task)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    vehicle = ""
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, autoreset_mode=AutoresetMode.NEXT_STEP,
+                 **kwargs):
+        check_known("keyword arguments", kwargs, config_arg_names(self.vehicle))
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.autoreset_mode = _parse_autoreset(autoreset_mode)
+        self.config = make_config(self.vehicle, **kwargs)
+        self._core = FlightTaskCore(self.config, num_envs)
+        core = self._core
+        self.num_envs = core.N
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.config.rates.control_hz,
+                         "autoreset_mode": self.autoreset_mode}
+        self.single_action_space = spaces.Box(-1.0, 1.0, (core.act_dim,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (core.obs_dim,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._act_shape = (self.num_envs, core.act_dim)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._prev_done = np.zeros(self.num_envs, dtype=bool)
+        self._state = VehicleState(core, None)
+        self._renderers: list[WorldRenderer] | None = None
+        self._has_reset = False
+
+    # ----------------------------------------------------------------- attributes
+    @property
+    def params(self):
+        """The nominal parameter dataclass shared by all worlds."""
+        return self._core.params
+
+    @property
+    def episode_params(self) -> list:
+        """Each world's parameters of its current episode (domain randomisation)."""
+        return list(self._core.world_params)
+
+    @property
+    def state(self) -> VehicleState:
+        """Read-only true state of all worlds, leading axis N (SI units)."""
+        return self._state
+
+    @property
+    def core(self) -> FlightTaskCore:
+        return self._core
+
+    def world_rng(self, i: int) -> np.random.Generator:
+        """World i's generator (what a single env's ``np_random`` is)."""
+        if self._rngs[i] is None:
+            self._rngs[i] = seeding.np_random(None)[0]
+        return self._rngs[i]
+
+    # ----------------------------------------------------------------- gymnasium API
+    def reset(self, *, seed=None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (int, np.integer)):
+            super().reset(seed=int(seed))
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be None, an int or a list of {n} seeds, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i] = seeding.np_random(int(s))[0]
+        if options and "reset_mask" in options:
+            raise ValueError("reset_mask (partial reset) is not supported; the env autoresets (NEXT_STEP / SAME_STEP)")
+        core = self._core
+        core.reset_worlds(np.arange(n), [self.world_rng(i) for i in range(n)], options)
+        core.sense()
+        self._prev_done[:] = False
+        self._has_reset = True
+        return core.obs.copy(), {"time": np.zeros(n), "_time": np.ones(n, dtype=bool)}
+
+    def step(self, actions):
+        if not self._has_reset:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != self._act_shape:
+            raise ValueError(f"actions must have shape {self._act_shape}, got {a.shape}")
+        core = self._core
+        core.act(a)
+        final = None
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            # worlds that ended last step start again now (their action is ignored)
+            reset_mask = self._prev_done
+            if reset_mask.any():
+                idx = np.flatnonzero(reset_mask)
+                core.reset_worlds(idx, [self.world_rng(int(i)) for i in idx])
+            core.evaluate_sense()
+            ev = core.ev.copy()
+            rewards = ev[:, K.EV_REWARD].copy()
+            terminated = ev[:, K.EV_TERM] > 0.0
+            truncated = ev[:, K.EV_TRUNC] > 0.0
+            rewards[reset_mask] = 0.0
+            terminated[reset_mask] = False
+            truncated[reset_mask] = False
+            self._prev_done = terminated | truncated
+        else:  # SAME_STEP: evaluate, reset the ended worlds, then take the sensor sample
+            core.evaluate()
+            ev = core.ev.copy()
+            rewards = ev[:, K.EV_REWARD].copy()
+            terminated = ev[:, K.EV_TERM] > 0.0
+            truncated = ev[:, K.EV_TRUNC] > 0.0
+            reset_mask = terminated | truncated
+            if reset_mask.any():
+                idx = np.flatnonzero(reset_mask)
+                final = (core.true_observation(idx), core.step_count * core.dt)
+                core.reset_worlds(idx, [self.world_rng(int(i)) for i in idx])
+            core.sense()
+        infos = self._step_infos(ev, ~reset_mask)
+        if final is not None:
+            fobs = np.full(self.num_envs, None, dtype=object)
+            for j, i in enumerate(np.flatnonzero(reset_mask)):
+                fobs[i] = final[0][j]
+            infos["final_obs"] = fobs
+            infos["_final_obs"] = reset_mask.copy()
+            infos["final_info"] = self._step_infos(ev, reset_mask, time=final[1], time_mask=reset_mask)
+            infos["_final_info"] = reset_mask.copy()
+        return core.obs.copy(), rewards, terminated, truncated, infos
+
+    def _step_infos(self, ev: np.ndarray, mask: np.ndarray, time=None, time_mask=None) -> dict[str, Any]:
+        """Masked info arrays as ``SyncVectorEnv`` builds them from the single envs' infos (a key
+        is present when at least one world has it)."""
+        infos: dict[str, Any] = {}
+        any_step = bool(mask.any())
+        if any_step:
+            for key, col in _STEP_FLOAT_KEYS:
+                infos[key] = np.where(mask, ev[:, col], 0.0)
+                infos["_" + key] = mask.copy()
+        t = self._core.step_count * self._core.dt if time is None else time
+        tm = np.ones(self.num_envs, dtype=bool) if time_mask is None else time_mask
+        infos["time"] = np.where(tm, t, 0.0)
+        infos["_time"] = tm.copy()
+        if any_step:
+            for key, col in _STEP_BOOL_KEYS:
+                infos[key] = mask & (ev[:, col] > 0.0)
+                infos["_" + key] = mask.copy()
+        return infos
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderers is None:
+            size, fps = self.config.render_size, self.metadata["render_fps"]
+            self._renderers = [WorldRenderer(self._core, i, size, fps) for i in range(self.num_envs)]
+        return tuple(r.render() for r in self._renderers)
+
+    def close_extras(self, **kwargs):
+        if self._renderers is not None:
+            for r in self._renderers:
+                r.close()
+            self._renderers = None
+
+
+class BicopterVectorEnv(SplitFlyerVectorEnv):
+    """N worlds of ``SplitFlyer/Bicopter-v0`` in one batch (arguments as :class:`BicopterEnv`)."""
+
+    vehicle = "bicopter"
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, module: str = "cw", **kwargs):
+        super().__init__(num_envs=num_envs, render_mode=render_mode, module=module, **kwargs)
+
+
+class QuadcopterVectorEnv(SplitFlyerVectorEnv):
+    """N worlds of ``SplitFlyer/Quadcopter-v0`` in one batch (arguments as :class:`QuadcopterEnv`)."""
+
+    vehicle = "quadcopter"

@@ -1,0 +1,90 @@
+"""Residual actions: action 0 reproduces the built-in baseline run exactly."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import splitflyer_env  # noqa: F401  (registers the ids)
+from splitflyer_env.controllers.bicopter import BicopterController
+from splitflyer_env.controllers.quad import DecentralizedQuadController
+from splitflyer_env.rig import FlightRig
+from splitflyer_env.sensors import SensorParams
+from splitflyer_env.trajectories import make_trajectory
+
+STEPS = 300
+
+
+def _baseline_rig(env):
+    """A fresh rig in the env's start state (noiseless sensors, like the env under test)."""
+    u = env.unwrapped
+    x0 = u.core.sim.state[0].copy()
+    rig = FlightRig(u.params, 1, sensors=SensorParams.noiseless(), rng=np.random.default_rng(123))
+    rig.reset(position=x0[0:3], velocity=x0[3:6], quaternion=x0[6:10], body_rates=x0[10:13], thrusts=x0[13:])
+    return rig
+
+
+@pytest.mark.parametrize("module", ["cw", "ccw"])
+@pytest.mark.parametrize("trajectory", ["circle_loop", "random"])
+def test_bicopter_residual_zero_is_the_baseline(module, trajectory):
+    env = gym.make("SplitFlyer/Bicopter-v0", module=module, action_type="residual", task="track",
+                   trajectory=trajectory, sensor_noise=False)
+    env.reset(seed=4)
+    u = env.unwrapped
+    rig = _baseline_rig(env)
+    ctrl = BicopterController(u.params, 1)
+    traj = u.core.traj  # the env's reference (the random one is drawn per episode)
+    if trajectory != "random":
+        traj = make_trajectory(trajectory)
+    zero = np.zeros(3, np.float32)
+    for k in range(STEPS):
+        meas = rig.measure()
+        p, v, a = traj(np.array([k * 0.01]))
+        T, tau = ctrl(meas, p, v, a)
+        rig.step_thrust_torque(T, tau)
+        obs, _, term, trunc, _ = env.step(zero)
+        assert not (term or trunc)
+        np.testing.assert_array_equal(u.core.sim.state[0], rig.sim.state[0], err_msg=f"step {k}")
+    # the observation carries the baseline's next command (thrust_torque action units)
+    meas = rig.measure()
+    p, v, a = traj(np.array([STEPS * 0.01]))
+    T, tau = ctrl(meas, p, v, a)
+    core = u.core
+    expect = (np.concatenate([T, tau[0]]) - core.tt_offset) / core.tt_scale
+    np.testing.assert_allclose(obs[-3:], expect, rtol=1e-6, atol=1e-7)
+
+
+def test_bicopter_residual_is_added_at_the_thrust_torque_level():
+    env = gym.make("SplitFlyer/Bicopter-v0", action_type="residual", residual_scale=0.5)
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    base = core.base_u[0].copy()
+    a = np.array([0.5, -1.0, 0.25], np.float32)
+    env.step(a)
+    np.testing.assert_allclose(core.u[0], base + 0.5 * core.tt_scale * a, rtol=1e-12)
+
+
+def test_quadcopter_residual_zero_is_the_decentralised_baseline():
+    env = gym.make("SplitFlyer/Quadcopter-v0", action_type="residual", task="track", trajectory="ellipse_loop",
+                   sensor_noise=False)
+    env.reset(seed=2)
+    u = env.unwrapped
+    rig = _baseline_rig(env)
+    ctrl = DecentralizedQuadController(u.params, 1)
+    traj = make_trajectory("ellipse_loop")
+    zero = np.zeros(4, np.float32)
+    for k in range(STEPS):
+        meas = rig.measure()
+        p, v, a = traj(np.array([k * 0.01]))
+        ctrl.update(meas, p, v, a)
+        rig.step_onboard(ctrl.onboard_law)
+        env.step(zero)
+        np.testing.assert_array_equal(u.core.sim.state[0], rig.sim.state[0], err_msg=f"step {k}")
+    # and a non-zero residual changes the flight
+    meas = rig.measure()
+    p, v, a = traj(np.array([STEPS * 0.01]))
+    ctrl.update(meas, p, v, a)
+    rig.step_onboard(ctrl.onboard_law)
+    env.step(np.full(4, 0.5, np.float32))
+    assert not np.allclose(u.core.sim.state[0], rig.sim.state[0])
