@@ -149,7 +149,9 @@ class FlightRig:
         self._psi[idx] = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))
         self._fresh[idx] = 1
         self._vel[idx] = 0.0
-        self._gyro[idx] = 0.0
+        # the boards' first gyro sample (before any on-board tick): true rates + bias, clipped
+        lim = self._sp[idx, sensor_models.SP_GYRO_RANGE][:, None, None]
+        self._gyro[idx] = np.clip(self.sim.body_rates[idx][:, None, :] + self._bias[idx], -lim, lim)
 
     # ----------------------------------------------------------------- sensing
     def measure(self) -> Measurement:

@@ -156,3 +156,10 @@ def test_per_world_sensor_params_set_each_worlds_latency_and_noise():
 def test_rig_rejects_unknown_options_listing_the_valid_ones():
     with pytest.raises(ValueError, match="ground_effect"):
         FlightRig(BicopterParams.cw(), 1, gravity_well=True)
+
+
+def test_first_measurement_after_reset_has_the_gyro_reading():
+    sp = SensorParams.noiseless(gyro_range=np.deg2rad(2000.0))
+    rig, _ = _hover_rig(sp, n=2, spin=40.0)
+    g = rig.measure().gyro
+    assert g[:, 0, 2] == pytest.approx(np.deg2rad(2000.0))  # saturated like every later sample
