@@ -7,12 +7,12 @@ Each env-step is one 100 Hz control period = 10 physics steps at 1 kHz (plus the
 from __future__ import annotations
 
 import argparse
-import time
 
 import gymnasium as gym
 import numpy as np
 
 from . import register_envs
+from .bench import best_rate
 
 # What each row means: (label, id, kwargs, num_envs or None for gymnasium.make)
 CASES = (
@@ -23,22 +23,6 @@ CASES = (
     ("vec  Bicopter-v0 motor N=1024  make_vec()  env-steps/s", "SplitFlyer/Bicopter-v0", {"action_type": "motor"}, 1024),
     ("vec  Bicopter-v0 thrust_torque N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0", {}, 1024),
 )
-
-
-def _rate(step, steps_per_call: int, min_time: float, repeats: int) -> float:
-    step()
-    best = 0.0
-    for _ in range(repeats):
-        calls = 0
-        t0 = time.perf_counter()
-        while True:
-            step()
-            calls += 1
-            dt = time.perf_counter() - t0
-            if dt >= min_time:
-                break
-        best = max(best, calls * steps_per_call / dt)
-    return best
 
 
 def bench_envs(repeats: int = 5, min_time: float = 0.3, cases=CASES) -> list[tuple[str, float]]:
@@ -55,12 +39,12 @@ def bench_envs(repeats: int = 5, min_time: float = 0.3, cases=CASES) -> list[tup
                 if env.step(action)[2]:
                     env.reset()
 
-            out.append((label, _rate(step, 1, min_time, repeats)))
+            out.append((label, best_rate(step, 1, min_time, repeats)))
         else:
             env = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
             env.reset(seed=0)
             actions = np.tile(np.asarray(env.unwrapped.core.a_hover, dtype=np.float32), (num_envs, 1))
-            out.append((label, _rate(lambda env=env, a=actions: env.step(a), num_envs, min_time, repeats)))
+            out.append((label, best_rate(lambda env=env, a=actions: env.step(a), num_envs, min_time, repeats)))
         env.close()
     return out
 
