@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
-from splitflyer_env.report import run_all, write_report
+from splitflyer_env.report import disturbance_sensitivity, run_all, write_report
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CALIBRATION = os.path.join(HERE, "calibration.md")
@@ -26,9 +27,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cmd = "python -m baselines.reproduce_paper" + (" --short" if args.short else "") + (
         f" --seed {args.seed}" if args.seed else "")
-    res = run_all(seed=args.seed, short=args.short, progress=lambda m: print("  running:", m, flush=True))
+    t0 = time.perf_counter()
+    say = lambda m: print("  running:", m, flush=True)  # noqa: E731
+    res = run_all(seed=args.seed, short=args.short, progress=say)
+    sens = "" if args.short else disturbance_sensitivity(seed=args.seed, progress=say)
     calib = open(CALIBRATION).read() if os.path.exists(CALIBRATION) else ""
-    path = write_report(res, args.out, cmd, calib)
+    path = write_report(res, args.out, cmd, calib, sensitivity_md=sens, total_runtime_s=time.perf_counter() - t0)
     print(open(path).read().split("## Paper vs. simulation")[1].split("Definitions:")[0].strip())
     print(f"\nreport: {path}  ({res.runtime_s:.0f} s)")
     return 0

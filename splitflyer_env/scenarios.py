@@ -42,8 +42,9 @@ PLATFORM_SPIN = 10.0  # rad/s, paper: launch platform ~10 rad/s
 HAND_THROW_SPIN = 26.0  # rad/s, paper: hand throw ~26 rad/s
 PREROLL = 1.0  # s on the platform / in hand with idle motors before take-off (spin-up, mode detection)
 LANDED_TAIL = 2.0  # s logged after the reference has landed (touchdown, then motors idle)
-TOUCHDOWN_HEIGHT = 0.015  # m above the resting CoM height at which the motors are cut after landing
+TOUCHDOWN_HEIGHT = 0.03  # m above the resting CoM height at which the motors are cut after landing (a <0.8 m/s drop)
 TOUCHDOWN_TIMEOUT = 2.0  # s after the landing reference ends, motors cut regardless
+LAND_SINK_RATE = 0.3  # m/s, reference descent below the floor after the landing phase (beats the ground-effect cushion)
 GROUND_EFFECT = True  # take-off and landing near the floor: the simulator's ground-effect model is on
 
 
@@ -75,7 +76,7 @@ class Disturbance:
         return cls(accel_std=0.0)
 
 
-LAB_DISTURBANCE = Disturbance(accel_std=0.0, tau=1.0)  # default level of the paper scenarios (calibrated)
+LAB_DISTURBANCE = Disturbance(accel_std=0.15, tau=1.0, vertical_ratio=0.5)  # calibrated lab air flow (~0.9 deg tilt-equivalent); sensitivity in the report
 
 
 class _DisturbanceProcess:
@@ -151,7 +152,6 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
     t_end = np.broadcast_to(np.asarray(t_end, dtype=float), (n,))
     dist = _DisturbanceProcess(disturbance, n, rng, dt)
     mass = rig.sim.mass
-    n_mod = len(stack.modules)
     rest_z = _rest_height(rig.params)
     buf = {k: [] for k in ("position", "velocity", "reference", "xi", "xi_d", "xi_filtered", "xi_tilde",
                            "torque_active", "yaw_rate", "mode", "armed", "thrust")}
@@ -166,6 +166,10 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
         landed |= (t >= t_end) & ((z < rest_z + TOUCHDOWN_HEIGHT) | (t >= t_end + TOUCHDOWN_TIMEOUT))
         armed = (t >= t_start) & ~landed
         p_d, v_d, a_d = traj(np.maximum(t - t_start, 0.0))
+        # after the landing reference: keep descending at LAND_SINK_RATE into the floor until touchdown
+        sink = np.clip(t - t_end, 0.0, None) * LAND_SINK_RATE
+        p_d[:, 2] -= sink
+        v_d[:, 2] -= np.where(t >= t_end, LAND_SINK_RATE, 0.0)
         rig.sim.external_force[:] = mass[:, None] * dist.step()
         buf["reference"].append(p_d)
         buf["position"].append(rig.sim.position.copy())

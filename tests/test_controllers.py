@@ -36,8 +36,15 @@ def _hover_bicopter(delta, seconds, tilt=0.0, gains=None, seed=0, sensors=None, 
         T, tau = ctrl(meas, p_d, np.zeros(3), np.zeros(3))
         rig.step_thrust_torque(T, tau)
         err.append(rig.sim.position - p_d)
-        xi.append(np.linalg.norm(rig.sim.xi(), axis=1))
+        xi.append(rig.sim.xi())
     return np.array(err), np.array(xi), rig
+
+
+def _mean_tilt(xi, window=25):
+    """|xi| of the 0.25-s moving average of xi (T, N, 2): removes the ~11-Hz nutation ripple."""
+    k = np.ones(window) / window
+    smooth = np.apply_along_axis(lambda a: np.convolve(a, k, mode="valid"), 0, xi)
+    return np.linalg.norm(smooth, axis=-1)
 
 
 # ----------------------------------------------------------------------------- bicopter
@@ -46,7 +53,7 @@ def test_bicopter_hover_holds_with_noise(delta):
     err, xi, rig = _hover_bicopter(delta, 6.0)
     assert not rig.sim.crashed.any()
     assert np.max(np.linalg.norm(err, axis=2)) < 0.05  # within a few cm, sensor noise on
-    assert np.max(xi) < 0.05
+    assert np.max(np.linalg.norm(xi, axis=-1)) < 0.05
 
 
 @pytest.mark.parametrize("delta", [1, -1])
@@ -55,9 +62,10 @@ def test_bicopter_recovers_from_tilt(delta):
     err, xi, rig = _hover_bicopter(delta, 12.0, tilt=0.1)
     assert not rig.sim.crashed.any()
     late = slice(-300, None)
-    # the filtered tilt is inside the deadzone at the end; the raw tilt keeps a nutation ripple
-    assert np.mean(xi[late]) < 0.06
-    assert np.max(np.linalg.norm(err[late, :, :2], axis=2)) < 1.0
+    # cycle-averaged tilt back near upright (the raw tilt keeps the nutation ripple), position held
+    tilt = _mean_tilt(xi)[late]
+    assert np.mean(tilt) < 0.08 and np.max(tilt) < 0.12  # back in the controlled regime (|xi_d| <= 0.12)
+    assert np.max(np.linalg.norm(err[late, :, :2], axis=2)) < 0.5
     assert np.max(np.abs(err[late, :, 2])) < 0.1
 
 
@@ -65,6 +73,7 @@ def test_tilt_is_not_recovered_without_attitude_torque():
     """The recovery test can fail: with K_tau,p = 0 the same tilt drifts the robot away."""
     err, xi, rig = _hover_bicopter(1, 6.0, tilt=0.1, gains=BicopterGains(k_tau_p=0.0))
     assert np.max(np.linalg.norm(err[-100:, :, :2], axis=2)) > 1.0
+    assert np.mean(_mean_tilt(xi)[-100:]) > 0.08
 
 
 def test_wrong_spin_direction_flies_away():
@@ -111,7 +120,7 @@ def test_attitude_torque_sign_follows_delta():
 def test_xi_d_saturation():
     P = BicopterParams()
     c = BicopterController(P, 1)
-    meas = Measurement(np.array([[2.0, 0.0, 1.0]]), np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 2)),
+    meas = Measurement(np.array([[5.0, 0.0, 1.0]]), np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 2)),
                        np.zeros((1, 1, 3)), np.zeros(1))
     T, _ = c(meas, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0))
     assert np.linalg.norm(c.xi_d[0]) == pytest.approx(0.12)
@@ -241,7 +250,7 @@ def test_decentralized_modules_differ_when_their_gyros_differ():
     m = _meas(1, position=np.array([[0.0, 0.0, 1.0]]), gyro=np.zeros((1, 2, 3)))
     dec.update(m, (0, 0, 1.0), (0, 0, 0), (0, 0, 0))
     cen.update(m, (0, 0, 1.0), (0, 0, 0), (0, 0, 0))
-    gyro = np.array([[[0.5, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    gyro = np.array([[[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]]])  # board 1 sees a pitch rate, board 0 does not
     a = dec.motors(gyro)
     b = cen.motors(gyro[:, 0])
     np.testing.assert_allclose(a[:, :2], b[:, :2])

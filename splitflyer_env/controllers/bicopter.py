@@ -46,19 +46,19 @@ class BicopterGains:
     """
 
     # position PID, horizontal (x, y) and vertical (z), per unit mass (m/s^2 per m, per m/s, per m s)
-    kp_xy: float = 1.0  # calibrated: 1/s^2; horizontal loop kept ~3x slower than the ~1-s attitude lag
-    kd_xy: float = 1.4  # calibrated: 1/s; damping ratio ~0.7 at kp_xy
-    ki_xy: float = 0.1  # calibrated: 1/s^3; slow trim of the small tilt bias
-    kp_z: float = 9.0  # calibrated: 1/s^2; vertical loop ~3 rad/s (direct thrust, no attitude lag)
-    kd_z: float = 5.0  # calibrated: 1/s; damping ratio ~0.8
-    ki_z: float = 3.0  # calibrated: 1/s^3; removes the hover-thrust error (drag, ground effect)
+    kp_xy: float = 0.5  # calibrated (grid, report): 1/s^2; with kd_xy, the paper's h-RMS / 68 % / 1 s / 1/3 Hz
+    kd_xy: float = 2.5  # calibrated: 1/s; derivative-heavy (kd w >> kp): the ~1 s attitude lag needs phase lead
+    ki_xy: float = 0.1  # chosen: 1/s^3; slow trim only (more integral costs phase the slow attitude lacks)
+    kp_z: float = 2.0  # calibrated on the quadcopter's vertical RMS (7.6 cm), same vertical loop for both vehicles
+    kd_z: float = 2.5  # calibrated with kp_z: 1/s, damping ratio 0.9
+    ki_z: float = 1.0  # chosen: 1/s^3; removes the hover-thrust error (rotor drag, ground effect)
     integral_limit: float = 0.5  # m s; anti-windup bound on each axis of the position integral
     xi_d_max: float = 0.12  # rad, paper "Modification to the position controller"
     # attitude controller (paper Eq. AttitudeController, with the bang-bang/deadzone error)
-    k_tau_p: float = 0.012  # calibrated: N m/rad; torque when active k_tau_p * deadzone = 0.42 mN m
+    k_tau_p: float = 0.04  # calibrated (grid, report): N m/rad; torque when active 1.4 mN m (motor limit ~13 mN m)
     k_tau_d: float = 0.0  # N m s/rad; paper "Modification to the attitude controller": omitted in experiments
     torque_deadzone: float = 0.035  # rad, paper: xi~dagger = 0.035
-    xi_filter_hz: float = 1.0  # calibrated: Hz, first-order low-pass on measured xi (paper gives no cut-off)
+    xi_filter_hz: float = 0.5  # calibrated: Hz, first-order low-pass on measured xi (paper gives no cut-off); 1/22 at the 11-Hz nutation
     # thrust limits of the collective command, as fractions of the module weight
     min_thrust_ratio: float = 0.2  # keeps the torque generation meaningful in free fall
     max_thrust_ratio: float = 1.6  # below the 2 x max_thrust = 1.73 m g motor limit

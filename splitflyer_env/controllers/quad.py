@@ -46,12 +46,12 @@ class QuadGains:
     simulated 55-g quadcopter and calibrated as stated in ``baselines/reports``.
     """
 
-    kp_xy: float = 4.0  # calibrated: 1/s^2, horizontal natural frequency 2 rad/s
-    kd_xy: float = 3.0  # calibrated: 1/s, damping ratio 0.75
-    ki_xy: float = 0.5  # calibrated: 1/s^3
-    kp_z: float = 6.0  # calibrated: 1/s^2
-    kd_z: float = 4.0  # calibrated: 1/s, damping ratio 0.8
-    ki_z: float = 2.0  # calibrated: 1/s^3, removes the hover-thrust error
+    kp_xy: float = 2.0  # calibrated on the paper's horizontal RMS 9.7 cm (firmware-like 7.3 gives ~2-3 cm in sim)
+    kd_xy: float = 1.5  # calibrated with kp_xy: 1/s, damping ratio 0.53
+    ki_xy: float = 0.5  # chosen: 1/s^3
+    kp_z: float = 2.0  # calibrated on the paper's vertical RMS 7.6 cm: 1/s^2
+    kd_z: float = 2.5  # calibrated with kp_z: 1/s, damping ratio 0.9
+    ki_z: float = 1.0  # chosen: 1/s^3, removes the hover-thrust error
     integral_limit: float = 0.5  # m s, anti-windup bound per axis
     max_tilt: float = 0.5  # rad, limit on the tilt of F_des (keeps the 1.6 thrust-to-weight usable)
     k_R_xy: float = 250.0  # chosen: 1/s^2, attitude natural frequency 16 rad/s (< motor 1/tau = 50 rad/s)
