@@ -227,16 +227,9 @@ def markdown_table(rows: list) -> str:
 
 
 def hardware_string() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{platform.platform()}; {cpu}; {os.cpu_count()} logical CPUs; Python {platform.python_version()}"
+    from .bench import machine
+
+    return f"{platform.platform()}; {machine()}"
 
 
 def make_figures(res: ReproductionResult, out_dir: str) -> list[str]:
