@@ -107,7 +107,8 @@ class FlightRig:
         self._pos_buf = np.zeros((L, n, 3))
         self._rot_buf = np.zeros((L, n, 9))
         self._psi_hist = np.zeros((L, n))
-        self._head = 0
+        self._heads = np.zeros(n, dtype=np.int64)  # each world's delay-line slot
+        self._all = np.arange(n, dtype=np.int64)
         self._fresh = np.ones(n, dtype=np.uint8)
         self._last_pos = np.zeros((n, 3))
         self._vel = np.zeros((n, 3))
@@ -154,19 +155,26 @@ class FlightRig:
         self._gyro[idx] = np.clip(self.sim.body_rates[idx][:, None, :] + self._bias[idx], -lim, lim)
 
     # ----------------------------------------------------------------- sensing
-    def measure(self) -> Measurement:
-        """Take the mocap sample of this control tick and return what the controllers know."""
-        n = self.num_worlds
-        noise = self.rng.standard_normal((n, 6))
-        self._head = (self._head + 1) % self._pos_buf.shape[0]
-        pos = np.empty((n, 3))
-        rot = np.empty((n, 3, 3))
-        xi = np.empty((n, 2))
+    def measure(self, worlds=None) -> Measurement:
+        """Take the mocap sample of this control tick and return what the controllers know.
+
+        With ``worlds`` (indices or a mask) only those worlds are sampled (e.g. worlds just reset
+        while the others are mid-step); the returned arrays then have one row per listed world,
+        in order, and the noise block drawn is ``(len(worlds), 6)``.
+        """
+        idx = self._all if worlds is None else np.ascontiguousarray(self.sim._index(worlds), dtype=np.int64)
+        k = idx.shape[0]
+        noise = self.rng.standard_normal((k, 6))
+        pos = np.empty((k, 3))
+        rot = np.empty((k, 3, 3))
+        xi = np.empty((k, 2))
         sensor_models.mocap_measure(
-            self.sim.state, noise, self._sp, self._head, self._pos_buf, self._rot_buf, self._psi_hist,
+            self.sim.state, idx, noise, self._sp, self._heads, self._pos_buf, self._rot_buf, self._psi_hist,
             self._psi, self._last_pos, self._vel, self._fresh, pos, rot, xi,
         )
-        return Measurement(pos, self._vel.copy(), rot, xi, self._gyro.copy(), self._psi.copy())
+        if worlds is None:
+            return Measurement(pos, self._vel.copy(), rot, xi, self._gyro.copy(), self._psi.copy())
+        return Measurement(pos, self._vel[idx], rot, xi, self._gyro[idx], self._psi[idx])
 
     def _gyro_noise(self) -> np.ndarray:
         return self.rng.standard_normal((self.num_worlds, self.rates.onboard_per_control, self.n_imu, 3))

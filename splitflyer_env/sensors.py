@@ -97,27 +97,32 @@ def wrap_angle(a):
 
 
 @_jit
-def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos, vel, fresh, out_pos, out_rot, out_xi):
+def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, last_pos, vel, fresh, out_pos, out_rot, out_xi):
     """One mocap sample per world: noisy, pushed into the delay line, the delayed one returned.
 
     Also runs the ground-station velocity filter on the delayed positions and the yaw fusion
     (paper, "Experimental setup"): the delayed mocap yaw is compared with the estimate of the
     same instant (``psi_hist``) and ``yaw_gain`` of the difference is removed from the estimate.
-    ``head`` is the delay-line slot of this sample; ``sp`` (N, SP_SIZE) per-world settings;
-    ``noise`` (N, 6) standard normals. A world with ``fresh`` set (just reset) first fills its
-    delay line with this sample. The delay line must be longer than every world's delay.
+    Only the worlds listed in ``worlds`` (k,) are sampled; row j of ``noise`` (k, 6, standard
+    normals) and of the outputs belongs to world ``worlds[j]``. ``heads`` (N,) holds each world's
+    delay-line slot, advanced here; ``sp`` (N, SP_SIZE) per-world settings. A world with
+    ``fresh`` set (just reset) first fills its delay line with this sample. The delay line must
+    be longer than every world's delay.
     """
     L = pos_buf.shape[0]
     R = np.empty((3, 3))
     E = np.empty((3, 3))
-    for w in range(x.shape[0]):
+    for j in range(worlds.shape[0]):
+        w = worlds[j]
+        heads[w] = (heads[w] + 1) % L
+        head = heads[w]
         spw = sp[w]
         old = (head - int(spw[SP_DELAY])) % L  # the slot written `delay` samples ago
         _rot(x[w, 6], x[w, 7], x[w, 8], x[w, 9], R)
         # attitude noise: R exp([a]x), a ~ N(0, att_std^2 I) (Rodrigues)
-        a0 = spw[SP_ATT_STD] * noise[w, 3]
-        a1 = spw[SP_ATT_STD] * noise[w, 4]
-        a2 = spw[SP_ATT_STD] * noise[w, 5]
+        a0 = spw[SP_ATT_STD] * noise[j, 3]
+        a1 = spw[SP_ATT_STD] * noise[j, 4]
+        a2 = spw[SP_ATT_STD] * noise[j, 5]
         th = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         if th > 0.0:
             k0, k1, k2 = a0 / th, a1 / th, a2 / th
@@ -133,19 +138,19 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
             E[2, 2] = 1.0 - c * (k0 * k0 + k1 * k1)
         else:
             for i in range(3):
-                for j in range(3):
-                    E[i, j] = 1.0 if i == j else 0.0
+                for c in range(3):
+                    E[i, c] = 1.0 if i == c else 0.0
         fill = fresh[w] != 0
         for i in range(3):
-            pi = x[w, i] + spw[SP_POS_STD] * noise[w, i]
+            pi = x[w, i] + spw[SP_POS_STD] * noise[j, i]
             for slot in range(L):
                 if fill or slot == head:
                     pos_buf[slot, w, i] = pi
-            for j in range(3):
-                rij = R[i, 0] * E[0, j] + R[i, 1] * E[1, j] + R[i, 2] * E[2, j]
+            for c in range(3):
+                ric = R[i, 0] * E[0, c] + R[i, 1] * E[1, c] + R[i, 2] * E[2, c]
                 for slot in range(L):
                     if fill or slot == head:
-                        rot_buf[slot, w, i * 3 + j] = rij
+                        rot_buf[slot, w, i * 3 + c] = ric
         if fill:
             for slot in range(L):
                 psi_hist[slot, w] = psi[w]
@@ -158,11 +163,11 @@ def mocap_measure(x, noise, sp, head, pos_buf, rot_buf, psi_hist, psi, last_pos,
             mp = pos_buf[old, w, i]
             vel[w, i] += alpha * ((mp - last_pos[w, i]) / spw[SP_DT_CONTROL] - vel[w, i])
             last_pos[w, i] = mp
-            out_pos[w, i] = mp
-            for j in range(3):
-                out_rot[w, i, j] = rot_buf[old, w, i * 3 + j]
-        out_xi[w, 0] = -out_rot[w, 1, 2]  # xi from z_b ~ (xi_y, -xi_x, 1), see xi_from_rotation
-        out_xi[w, 1] = out_rot[w, 0, 2]
+            out_pos[j, i] = mp
+            for c in range(3):
+                out_rot[j, i, c] = rot_buf[old, w, i * 3 + c]
+        out_xi[j, 0] = -out_rot[j, 1, 2]  # xi from z_b ~ (xi_y, -xi_x, 1), see xi_from_rotation
+        out_xi[j, 1] = out_rot[j, 0, 2]
         psi_hist[head, w] = psi[w]
         psi_mocap = math.atan2(rot_buf[old, w, 3], rot_buf[old, w, 0])
         err = spw[SP_YAW_GAIN] * wrap_angle(psi_mocap - psi_hist[old, w])

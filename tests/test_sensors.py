@@ -163,3 +163,22 @@ def test_first_measurement_after_reset_has_the_gyro_reading():
     rig, _ = _hover_rig(sp, n=2, spin=40.0)
     g = rig.measure().gyro
     assert g[:, 0, 2] == pytest.approx(np.deg2rad(2000.0))  # saturated like every later sample
+
+
+def test_measuring_some_worlds_equals_those_rows_of_a_full_measure():
+    a, p = _hover_rig(SensorParams(), n=3, seed=5)
+    b, _ = _hover_rig(SensorParams(), n=3, seed=5)
+    for _ in range(5):
+        full = a.measure()
+        parts = [b.measure([w]) for w in range(3)]  # same draws, world by world
+        for w, m in enumerate(parts):
+            np.testing.assert_array_equal(m.position[0], full.position[w])
+            np.testing.assert_array_equal(m.xi[0], full.xi[w])
+            np.testing.assert_array_equal(m.velocity[0], full.velocity[w])
+            assert m.psi[0] == full.psi[w]
+        for rig in (a, b):
+            rig.step_motors(np.full((3, 2), p.weight / 2))
+    np.testing.assert_array_equal(a.sim.state, b.sim.state)
+    # a world measured twice in one tick advances only its own delay line
+    b.measure([2])
+    assert b.measure([0]).position.shape == (1, 3)
