@@ -9,8 +9,8 @@ speaks SB3's protocol:
 * ``step_wait()`` returns ``(obs, rewards float32, dones, infos)`` with ``infos`` a list of dicts;
   an ended world is reset in the same step, its last observation in
   ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]`` set when it ended by
-  the time limit only. (The terminal observation is built from the true final state, see
-  :mod:`splitflyer_env.envs.vector`.)
+  the time limit only. (The terminal observation is the sensor observation of the world's last
+  tick, see :mod:`splitflyer_env.envs.vector`.)
 
 Example::
 

@@ -76,21 +76,27 @@ def test_world_i_is_a_single_env_seeded_s_plus_i():
         np.testing.assert_array_equal(env.unwrapped.state.position, venv.unwrapped.state.position[i])
 
 
-def test_same_step_autoreset():
-    kw = _episode_kwargs(sensor_noise=False)
-    native = gym.make_vec("SplitFlyer/Bicopter-v0", num_envs=N, autoreset_mode="SameStep", **kw)
-    sync = gym.make_vec("SplitFlyer/Bicopter-v0", num_envs=N, vectorization_mode="sync",
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("action_type", ["motor", "residual"])
+def test_same_step_autoreset(env_id, action_type):
+    kw = _episode_kwargs()
+    kw["action_type"] = action_type  # sensor noise on: final and first observations are real samples
+    native = gym.make_vec(env_id, num_envs=N, autoreset_mode="SameStep", **kw)
+    sync = gym.make_vec(env_id, num_envs=N, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kw)
     assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     np.testing.assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
+    # the residual baseline is numpy code: batched and single-world matmuls may round 1 ulp apart
+    exact = action_type == "motor"
+    close = {"rtol": 0, "atol": 0} if exact else {"rtol": 1e-6, "atol": 1e-9}
     rng = np.random.default_rng(1)
     finals = 0
     for step in range(60):
         a = rng.uniform(-1, 1, native.action_space.shape).astype(np.float32)
         o1, r1, t1, u1, i1 = native.step(a)
         o2, r2, t2, u2, i2 = sync.step(a)
-        np.testing.assert_array_equal(o1, o2, err_msg=f"obs at step {step}")  # incl. reset observations
-        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_allclose(o1, o2, err_msg=f"obs at step {step}", **close)  # incl. reset observations
+        np.testing.assert_allclose(r1, r2, **close)
         np.testing.assert_array_equal(t1, t2)
         np.testing.assert_array_equal(u1, u2)
         if "final_obs" in i2:
@@ -98,13 +104,42 @@ def test_same_step_autoreset():
             f1, f2 = i1.pop("final_obs"), i2.pop("final_obs")
             np.testing.assert_array_equal(i1["_final_obs"], i2["_final_obs"])
             for k in np.flatnonzero(i2["_final_obs"]):
-                # built from the true final state: equal position error, close elsewhere
-                np.testing.assert_allclose(f1[k][0:3], f2[k][0:3], atol=1e-6)
-                np.testing.assert_allclose(f1[k], f2[k], atol=1.0)
+                np.testing.assert_allclose(f1[k], f2[k], err_msg=f"final obs of world {k} at step {step}", **close)
         else:
             assert "final_obs" not in i1
-        _assert_infos_equal(i1, i2)
+        if exact:
+            _assert_infos_equal(i1, i2)
     assert finals > 0
+
+
+@pytest.mark.parametrize("action_type", ["thrust_torque", "residual"])
+def test_disabled_autoreset_with_reset_mask(action_type):
+    kw = _episode_kwargs()
+    kw["action_type"] = action_type
+    native = gym.make_vec("SplitFlyer/Bicopter-v0", num_envs=N, autoreset_mode=AutoresetMode.DISABLED, **kw)
+    sync = gym.make_vec("SplitFlyer/Bicopter-v0", num_envs=N, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}, **kw)
+    assert native.metadata["autoreset_mode"] == AutoresetMode.DISABLED
+    np.testing.assert_array_equal(native.reset(seed=9)[0], sync.reset(seed=9)[0])
+    close = {"rtol": 0, "atol": 0} if action_type != "residual" else {"rtol": 1e-6, "atol": 1e-9}
+    rng = np.random.default_rng(2)
+    resets = 0
+    for step in range(60):
+        a = rng.uniform(-1, 1, native.action_space.shape).astype(np.float32)
+        o1, r1, t1, u1, i1 = native.step(a)
+        o2, r2, t2, u2, i2 = sync.step(a)
+        np.testing.assert_allclose(o1, o2, err_msg=f"obs at step {step}", **close)
+        np.testing.assert_allclose(r1, r2, **close)
+        np.testing.assert_array_equal(t1 | u1, t2 | u2)
+        done = t1 | u1
+        if done.any():
+            resets += 1
+            (o1, i1), (o2, i2) = (env.reset(options={"reset_mask": done.copy()}) for env in (native, sync))
+            np.testing.assert_allclose(o1, o2, err_msg=f"obs after the partial reset at step {step}", **close)
+            _assert_infos_equal(i1, i2)
+    assert resets > 0
+    with pytest.raises(ValueError, match="reset_mask"):
+        native.reset(options={"reset_mask": np.zeros(N, dtype=bool)})
 
 
 def test_vector_env_bad_input_and_attributes():
@@ -120,8 +155,8 @@ def test_vector_env_bad_input_and_attributes():
         venv.step(bad)
     with pytest.raises(ValueError, match="valid keyword arguments"):
         BicopterVectorEnv(num_envs=2, bogus=1)
-    with pytest.raises(ValueError, match="DISABLED"):
-        BicopterVectorEnv(num_envs=2, autoreset_mode=AutoresetMode.DISABLED)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        BicopterVectorEnv(num_envs=2, autoreset_mode="EveryOtherStep")
     assert venv.unwrapped.state.position.shape == (3, 3)
     assert venv.unwrapped.params.spin_dir == 1
     # per-world options: one row per world

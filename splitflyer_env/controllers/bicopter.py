@@ -157,13 +157,15 @@ class BicopterController:
             )
 
     # ------------------------------------------------------------------ the law
-    def position_law(self, p, v, p_d, v_d, a_d) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. Positioncontrol2: total thrust (N,) and saturated xi_d (N, 2); updates the integrator."""
+    def position_law(self, p, v, p_d, v_d, a_d, idx=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. Positioncontrol2: total thrust and saturated xi_d (N, 2) of the worlds ``idx``;
+        updates their integrator."""
         g = self.gains
         m, grav = self.params.mass, self.params.gravity
         p_err = p - p_d
-        self.integral = np.clip(self.integral + p_err * self.dt, -g.integral_limit, g.integral_limit)
-        acc = a_d - self._kd * (v - v_d) - self._kp * p_err - self._ki * self.integral
+        integral = np.clip(self.integral[idx] + p_err * self.dt, -g.integral_limit, g.integral_limit)
+        self.integral[idx] = integral
+        acc = a_d - self._kd * (v - v_d) - self._kp * p_err - self._ki * integral
         force = m * acc
         force[:, 2] += m * grav
         w = self.params.weight
@@ -173,31 +175,39 @@ class BicopterController:
         xi_d *= np.minimum(1.0, g.xi_d_max / np.maximum(mag, 1e-300))[:, None]
         return thrust, xi_d
 
-    def attitude_law(self, xi) -> tuple[np.ndarray, np.ndarray]:
+    def attitude_law(self, xi, idx=slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Low-pass filter + Eq. AttitudeController with the bang-bang/deadzone error.
 
-        Uses ``self.xi_d`` (set by :meth:`position_law`). Returns tau_d (N, 2), N m (inertial
-        x_w, y_w components) and whether the torque is active (N,).
+        Uses ``self.xi_d`` (set by :meth:`position_law`) of the worlds ``idx``. Returns tau_d
+        (N, 2), N m (inertial x_w, y_w components) and whether the torque is active (N,).
         """
         g = self.gains
-        fresh = self._fresh
+        fresh = self._fresh[idx]
+        xi_f = self.xi_filtered[idx]
         if np.any(fresh):
-            self.xi_filtered[fresh] = xi[fresh]  # start the filter at the first measurement
-        self.xi_filtered += self._alpha * (xi - self.xi_filtered)
-        xi_tilde = self.xi_filtered - self.xi_d
+            xi_f[fresh] = xi[fresh]  # start the filter at the first measurement
+        xi_f += self._alpha * (xi - xi_f)
+        self.xi_filtered[idx] = xi_f
+        xi_tilde = xi_f - self.xi_d[idx]
+        prev = self._prev_xi_tilde[idx]
         if np.any(fresh):
-            self._prev_xi_tilde[fresh] = xi_tilde[fresh]
+            prev[fresh] = xi_tilde[fresh]
         xi_tilde_mod, active = bang_bang_deadzone(xi_tilde, g.torque_deadzone)
         tau = -self.delta * g.k_tau_p * xi_tilde_mod @ _J.T
         if g.k_tau_d > 0:
-            tau -= g.k_tau_d * (xi_tilde - self._prev_xi_tilde) / self.dt
-        self._prev_xi_tilde = xi_tilde
-        self.xi_tilde = xi_tilde
+            tau -= g.k_tau_d * (xi_tilde - prev) / self.dt
+        self._prev_xi_tilde[idx] = xi_tilde
+        self.xi_tilde[idx] = xi_tilde
         return tau, active
 
-    def __call__(self, meas: Measurement, p_d, v_d, a_d) -> tuple[np.ndarray, np.ndarray]:
-        """One ground-station tick: (total_thrust (N,) N, tau_d (N, 2) N m)."""
-        n = self.num_worlds
+    def __call__(self, meas: Measurement, p_d, v_d, a_d, worlds=None) -> tuple[np.ndarray, np.ndarray]:
+        """One ground-station tick: (total_thrust (N,) N, tau_d (N, 2) N m).
+
+        With ``worlds`` only those worlds tick; ``meas``, the references and the outputs then have
+        one row per listed world (as :meth:`FlightRig.measure` with ``worlds`` returns them).
+        """
+        idx = slice(None) if worlds is None else world_index(worlds, self.num_worlds)
+        n = self.num_worlds if worlds is None else len(idx)
         p = batch("meas.position", meas.position, (3,), n)
         v = batch("meas.velocity", meas.velocity, (3,), n)
         xi = batch("meas.xi", meas.xi, (2,), n)
@@ -215,10 +225,10 @@ class BicopterController:
         p_d = batch("p_d", p_d, (3,), n, broadcast=True)
         v_d = batch("v_d", v_d, (3,), n, broadcast=True)
         a_d = batch("a_d", a_d, (3,), n, broadcast=True)
-        thrust, self.xi_d = self.position_law(p, v, p_d, v_d, a_d)
-        tau, active = self.attitude_law(xi)
-        self._fresh[:] = False
-        self.total_thrust, self.tau_d, self.torque_active = thrust, tau, active
+        thrust, self.xi_d[idx] = self.position_law(p, v, p_d, v_d, a_d, idx)
+        tau, active = self.attitude_law(xi, idx)
+        self._fresh[idx] = False
+        self.total_thrust[idx], self.tau_d[idx], self.torque_active[idx] = thrust, tau, active
         return thrust.copy(), tau.copy()
 
 

@@ -169,9 +169,14 @@ class QuadController:
         self.e_R[idx] = 0.0
 
     # ----------------------------------------------------------------- ground station (100 Hz)
-    def update(self, meas: Measurement, p_d, v_d, a_d, yaw_d=0.0) -> None:
-        """Position loop: desired force and attitude; resets the attitude estimate to mocap."""
-        n = self.num_worlds
+    def update(self, meas: Measurement, p_d, v_d, a_d, yaw_d=0.0, worlds=None) -> None:
+        """Position loop: desired force and attitude; resets the attitude estimate to mocap.
+
+        With ``worlds`` only those worlds are updated; ``meas`` and the references then have one
+        row per listed world (as :meth:`FlightRig.measure` with ``worlds`` returns them).
+        """
+        idx = slice(None) if worlds is None else world_index(worlds, self.num_worlds)
+        n = self.num_worlds if worlds is None else len(idx)
         p = batch("meas.position", meas.position, (3,), n)
         v = batch("meas.velocity", meas.velocity, (3,), n)
         R = batch("meas.rotation", meas.rotation, (3, 3), n)
@@ -182,8 +187,9 @@ class QuadController:
         g = self.gains
         m, grav = self.params.mass, self.params.gravity
         e_p = p - p_d
-        self.integral = np.clip(self.integral + e_p * self.dt, -g.integral_limit, g.integral_limit)
-        F = m * (a_d - self._kd * (v - v_d) - self._kp * e_p - self._ki * self.integral)
+        integral = np.clip(self.integral[idx] + e_p * self.dt, -g.integral_limit, g.integral_limit)
+        self.integral[idx] = integral
+        F = m * (a_d - self._kd * (v - v_d) - self._kp * e_p - self._ki * integral)
         F[:, 2] += m * grav
         # tilt limit of F_des, then collective limits
         w = self.params.weight
@@ -191,14 +197,14 @@ class QuadController:
         h = np.linalg.norm(F[:, :2], axis=1)
         h_max = F[:, 2] * math.tan(g.max_tilt)
         F[:, :2] *= np.minimum(1.0, h_max / np.maximum(h, 1e-12))[:, None]
-        self.force_d = F
+        self.force_d[idx] = F
         z_d = F / np.linalg.norm(F, axis=1, keepdims=True)
         x_c = np.stack([np.cos(yaw_d), np.sin(yaw_d), np.zeros(n)], axis=1)
         y_d = np.cross(z_d, x_c)
         y_d /= np.linalg.norm(y_d, axis=1, keepdims=True)
         x_d = np.cross(y_d, z_d)
-        self.R_d = np.stack([x_d, y_d, z_d], axis=2)
-        self.R_est = R.copy()
+        self.R_d[idx] = np.stack([x_d, y_d, z_d], axis=2)
+        self.R_est[idx] = R
 
     # ----------------------------------------------------------------- on board (200 Hz)
     def thrust_torque(self, gyro) -> tuple[np.ndarray, np.ndarray]:
@@ -241,9 +247,9 @@ class DecentralizedQuadController:
         for m in self.modules:
             m.reset(worlds)
 
-    def update(self, meas: Measurement, p_d, v_d, a_d, yaw_d=0.0) -> None:
+    def update(self, meas: Measurement, p_d, v_d, a_d, yaw_d=0.0, worlds=None) -> None:
         for m in self.modules:
-            m.update(meas, p_d, v_d, a_d, yaw_d)
+            m.update(meas, p_d, v_d, a_d, yaw_d, worlds)
 
     def motors(self, gyro) -> np.ndarray:
         gyro = np.asarray(gyro, dtype=float)

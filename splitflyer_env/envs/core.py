@@ -11,7 +11,8 @@ Per-step order (every mode)::
     act(actions)      clip, map, one control period of the rig (physics + on-board loop)
     evaluate()        reference at the new time, reward terms, terminated / truncated (true state)
     [reset_worlds()]  worlds being (auto)reset: new start state, reference, randomisation
-    sense()           the rig's mocap sample of this tick -> observations (reset worlds: initial)
+    sense([worlds])   the rig's mocap sample of this tick -> observations (reset worlds: initial);
+                      a same-step autoreset or a masked reset samples the reset worlds again
 
 Randomness is per world: world w's reset draws come from the ``numpy.random.Generator`` passed
 for it (the single env's ``np_random``; the vector env's world-w generator), in a fixed order
@@ -31,7 +32,7 @@ from .. import dynamics
 from ..params import BicopterParams, QuadParams
 from ..rig import FlightRig, Measurement
 from ..sensors import SensorParams
-from ..sim import NonFiniteStateError, quat_from_euler, quat_to_rot, yaw_of
+from ..sim import NonFiniteStateError, quat_from_euler
 from ..trajectories import make_trajectory
 from . import _kernels as K
 from ._rng import PerWorldNormal, gust_step
@@ -406,9 +407,12 @@ class FlightTaskCore:
 
     def evaluate(self) -> None:
         """Reference at the current time, reward terms and flags (``ev``) from the true state."""
-        if self.table is None and self._ref_stale:
+        # the same reference path as evaluate_sense (bit-identical rewards on every path)
+        if self.controller is not None or self.table is None:
             self._update_reference()
-        table = self._no_table if self.table is None else self.table
+            table = self._no_table
+        else:
+            table = self.table
         K.evaluate(table, self.lookahead, self.ref, self.ref_la, self.sim.state, self._crashed(), self.nonfinite,
                    self.action, self.consts, self.step_count, self.ev)
         self._ref_stale = False
@@ -418,28 +422,51 @@ class FlightTaskCore:
         self.meas = meas
         return meas
 
-    def _run_baseline(self, meas: Measurement) -> None:
-        r = self.ref
+    def _run_baseline(self, meas: Measurement, worlds=None) -> None:
+        """The baseline's ground-station tick (``worlds``: only those, ``meas`` one row each)."""
+        r = self.ref if worlds is None else self.ref[worlds]
+        idx = slice(None) if worlds is None else worlds
         if self.is_quad:
-            self.controller.update(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9])
-            self.base_u[:] = self.controller.last
+            self.controller.update(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9], worlds=worlds)
+            self.base_u[idx] = self.controller.last[idx]
             return
-        T, tau = self.controller(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9])
-        self.base_u[:, 0] = T
-        self.base_u[:, 1:] = tau
+        T, tau = self.controller(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9], worlds=worlds)
+        self.base_u[idx, 0] = T
+        self.base_u[idx, 1:] = tau
 
     def _quad_residual_law(self, gyro, psi) -> np.ndarray:
         return self.controller.motors(gyro, self.u)
 
-    def sense(self) -> None:
-        """The rig's measurement of this control tick -> ``obs`` of every world."""
+    def sense(self, worlds=None) -> None:
+        """The rig's measurement of this control tick -> ``obs`` of every world (or of ``worlds``
+        only: a second sample of worlds just reset, e.g. for a same-step autoreset)."""
         if self._ref_stale:
             self._update_reference()
-        meas = self._measure()
+        if worlds is None:
+            meas = self._measure()
+            idx = self._all
+        else:
+            idx = np.ascontiguousarray(worlds, dtype=np.int64).reshape(-1)
+            with self.noise.resetting(idx):
+                part = self.rig.measure(idx)
+            meas = self._scatter(part, idx)
         if self.controller is not None:
-            self._run_baseline(meas)
+            self._run_baseline(meas if worlds is None else part, None if worlds is None else idx)
+        out = self.obs if worlds is None else np.empty((len(idx), self.obs_dim), dtype=np.float32)
         K.observe(meas.position, meas.velocity, meas.rotation, meas.gyro, meas.psi, self.ref, self.ref_la,
-                  self.action, self.base_u, self.consts, self._all, self.obs)
+                  self.action, self.base_u, self.consts, idx, out)
+        if worlds is not None:
+            self.obs[idx] = out
+
+    def _scatter(self, part: Measurement, idx: np.ndarray) -> Measurement:
+        """A full-batch measurement whose rows ``idx`` are ``part`` (the other rows are zero:
+        only rows ``idx`` are read)."""
+        n = self.N
+        full = Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 2)),
+                           np.zeros((n,) + part.gyro.shape[1:]), np.zeros(n))
+        for name in ("position", "velocity", "rotation", "xi", "gyro", "psi"):
+            getattr(full, name)[idx] = getattr(part, name)
+        return full
 
     def evaluate_sense(self) -> None:
         """:meth:`evaluate` and :meth:`sense` in one pass (valid when no world resets between them:
@@ -456,23 +483,6 @@ class FlightTaskCore:
                            self.nonfinite, self.action, self.consts, self.step_count, self.ev,
                            meas.position, meas.velocity, meas.rotation, meas.gyro, meas.psi, self.base_u, self.obs)
         self._ref_stale = False
-
-    def true_observation(self, worlds) -> np.ndarray:
-        """Observations of ``worlds`` built from the true state instead of the sensors (k, obs_dim).
-
-        Used for the final observation of a same-step autoreset, where the rig cannot take a
-        second sample of only some worlds (the residual baseline command is the last one sent).
-        """
-        idx = np.asarray(worlds, dtype=np.int64)
-        x = self.sim.state
-        q = x[:, 6:10] / np.linalg.norm(x[:, 6:10], axis=1, keepdims=True)
-        rot = quat_to_rot(q)
-        gyro = np.ascontiguousarray(x[:, None, 10:13])
-        psi = yaw_of(q)
-        out = np.zeros((len(idx), self.obs_dim), dtype=np.float32)
-        K.observe(np.ascontiguousarray(x[:, 0:3]), np.ascontiguousarray(x[:, 3:6]), rot, gyro, psi, self.ref,
-                  self.ref_la, self.action, self.base_u, self.consts, idx, out)
-        return out
 
     # ================================================================= info
     @property
@@ -505,8 +515,8 @@ class _QuadResidualBaseline:
         self.ctrl.reset(worlds)
         self.last[worlds] = 0.0
 
-    def update(self, meas: Measurement, p_d, v_d, a_d) -> None:
-        self.ctrl.update(meas, p_d, v_d, a_d)
+    def update(self, meas: Measurement, p_d, v_d, a_d, worlds=None) -> None:
+        self.ctrl.update(meas, p_d, v_d, a_d, worlds=worlds)
 
     def motors(self, gyro, du) -> np.ndarray:
         out = np.empty_like(self._out)

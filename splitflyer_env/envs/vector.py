@@ -12,11 +12,12 @@ worlds. It returns exactly what ``gymnasium.vector.SyncVectorEnv`` over N single
   envs): the step after a world ended resets it, ignores its action and returns its initial
   observation with reward 0, ``terminated = truncated = False`` and the reset ``info``;
   ``SAME_STEP`` (``autoreset_mode="SameStep"``): an ended world is reset in the same step; its
-  last observation and info are in ``info["final_obs"]`` / ``info["final_info"]``. The rig takes
-  one sensor sample of all worlds per step, so in this mode ``final_obs`` is built from the true
-  final state (noise-free, no latency) -- used by learners only to bootstrap values at
-  truncation. ``DISABLED`` is not supported (a partial reset needs a sensor sample of only
-  those worlds).
+  last observation and info are in ``info["final_obs"]`` / ``info["final_info"]`` (the sensor
+  observation of its last tick; the reset worlds then take a second sensor sample for their
+  first observation, exactly as a single env's ``reset`` would);
+  ``DISABLED``: worlds are never reset by ``step``; ``reset(options={"reset_mask": mask})``
+  resets only the masked worlds (as ``SyncVectorEnv``); stepping an ended world without
+  resetting it continues its (finished) episode.
 
 The episode time limit (``episode_length`` / ``max_episode_steps``) is applied by the env
 itself; ``make_vec`` adds no ``TimeLimit``.
@@ -53,8 +54,6 @@ def _parse_autoreset(mode) -> AutoresetMode:
         except ValueError:
             valid = [x.value for x in AutoresetMode]
             raise ValueError(f"autoreset_mode must be an AutoresetMode or one of {valid}, got {mode!r}") from None
-    if m == AutoresetMode.DISABLED:
-        raise ValueError("autoreset_mode DISABLED is not supported; use NEXT_STEP (default) or SAME_STEP")
     return m
 
 
@@ -129,9 +128,23 @@ class SplitFlyerVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             if s is not None:
                 self._rngs[i] = seeding.np_random(int(s))[0]
-        if options and "reset_mask" in options:
-            raise ValueError("reset_mask (partial reset) is not supported; the env autoresets (NEXT_STEP / SAME_STEP)")
         core = self._core
+        if options and "reset_mask" in options:
+            options = dict(options)
+            mask = options.pop("reset_mask")
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+                raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({n},), got {mask!r}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must select at least one world")
+            if not self._has_reset and not mask.all():
+                raise RuntimeError("the first reset() must reset every world (no reset_mask)")
+            idx = np.flatnonzero(mask)
+            core.reset_worlds(idx, [self.world_rng(int(i)) for i in idx], options or None)
+            core.sense(idx)
+            self._prev_done[idx] = False
+            self._has_reset = True
+            t = core.step_count * core.dt
+            return core.obs.copy(), {"time": np.where(mask, t, 0.0), "_time": mask.copy()}
         core.reset_worlds(np.arange(n), [self.world_rng(i) for i in range(n)], options)
         core.sense()
         self._prev_done[:] = False
@@ -162,6 +175,14 @@ class SplitFlyerVectorEnv(VectorEnv):
             terminated[reset_mask] = False
             truncated[reset_mask] = False
             self._prev_done = terminated | truncated
+        elif self.autoreset_mode == AutoresetMode.DISABLED:
+            # the user resets ended worlds with reset(options={"reset_mask": ...})
+            core.evaluate_sense()
+            ev = core.ev.copy()
+            rewards = ev[:, K.EV_REWARD].copy()
+            terminated = ev[:, K.EV_TERM] > 0.0
+            truncated = ev[:, K.EV_TRUNC] > 0.0
+            reset_mask = np.zeros(self.num_envs, dtype=bool)
         else:  # SAME_STEP: evaluate, reset the ended worlds, then take the sensor sample
             core.evaluate()
             ev = core.ev.copy()
@@ -169,11 +190,12 @@ class SplitFlyerVectorEnv(VectorEnv):
             terminated = ev[:, K.EV_TERM] > 0.0
             truncated = ev[:, K.EV_TRUNC] > 0.0
             reset_mask = terminated | truncated
+            core.sense()  # the sensor sample of this tick: the final observation of ended worlds
             if reset_mask.any():
                 idx = np.flatnonzero(reset_mask)
-                final = (core.true_observation(idx), core.step_count * core.dt)
+                final = (core.obs[idx].copy(), core.step_count * core.dt)
                 core.reset_worlds(idx, [self.world_rng(int(i)) for i in idx])
-            core.sense()
+                core.sense(idx)  # and a second sample of the reset worlds: their first observation
         infos = self._step_infos(ev, ~reset_mask)
         if final is not None:
             fobs = np.full(self.num_envs, None, dtype=object)
