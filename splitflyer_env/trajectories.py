@@ -34,6 +34,7 @@ centre); ``start_z`` (default 0) is the take-off / landing height of the referen
 
 from __future__ import annotations
 
+import abc
 import math
 
 import numpy as np
@@ -83,13 +84,14 @@ def _min_jerk(u):
     return s, ds, dds
 
 
-class Trajectory:
+class Trajectory(abc.ABC):
     """Base class: ``duration`` (s) and ``__call__(t) -> (p, v, a)``, each (N, 3)."""
 
     duration: float = math.inf
 
+    @abc.abstractmethod
     def __call__(self, t):
-        raise NotImplementedError
+        """Reference position, velocity and acceleration at times ``t`` (N,), each (N, 3)."""
 
     def start(self) -> np.ndarray:
         """(3,) reference position at t = 0 (first world for per-world trajectories)."""
@@ -97,11 +99,12 @@ class Trajectory:
 
 
 # --------------------------------------------------------------------------- planar shapes
-class _Shape:
+class _Shape(abc.ABC):
     """A closed planar curve c(theta), theta in [0, 2 pi), with its first two theta-derivatives."""
 
+    @abc.abstractmethod
     def __call__(self, theta):
-        raise NotImplementedError
+        """(c, dc/dtheta, d2c/dtheta2) at angles ``theta`` (N,), each (N, 2)."""
 
 
 class _Circle(_Shape):
