@@ -9,6 +9,7 @@ Each figure is the best of several repeats (``--repeats``) of a timed loop after
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import time
@@ -21,14 +22,11 @@ from .sim import Simulator
 
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
+        for line in f:
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
 
 

@@ -224,11 +224,13 @@ class FlightRig:
         """
         noise = self._gyro_noise()
         sim = self.sim
-        sim._diag[:, dynamics.DG_IMPACT] = 0.0
+        peak = np.zeros(self.num_worlds)  # impact speed over the whole period, as the compiled path reports it
         for t in range(self.rates.onboard_per_control):
             sensor_models.gyro_ticks(sim.state, noise[:, t], self._sp, self._bias, self._gyro, self._psi)
             cmd = onboard_law(self._gyro.copy(), self._psi.copy())
             sim.step(cmd, self.rates.substeps_per_onboard)
+            np.maximum(peak, sim.impact_speed, out=peak)
+        sim.impact_speed[:] = peak
 
     @property
     def psi(self) -> np.ndarray:

@@ -185,7 +185,7 @@ class Simulator:
         self.time = self._diag[:, dynamics.DG_TIME]  # views into the kernel's diagnostics
         self.impact_speed = self._diag[:, dynamics.DG_IMPACT]
         self._status = np.zeros(n, dtype=np.int64)
-        self._cmd = np.zeros((n, self.num_rotors))
+        self._cmd_shape = (n, self.num_rotors)
 
     @property
     def crashed(self) -> np.ndarray:
@@ -315,7 +315,7 @@ class Simulator:
         cmd = motor_cmd
         if not (type(cmd) is np.ndarray and cmd.dtype == np.float64 and cmd.flags.c_contiguous):
             cmd = np.ascontiguousarray(cmd, dtype=float)
-        if cmd.shape != self._cmd.shape:
+        if cmd.shape != self._cmd_shape:
             if cmd.shape == (self.num_rotors,) and self.num_worlds == 1:
                 cmd = cmd[None, :]
             else:

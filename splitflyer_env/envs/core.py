@@ -170,7 +170,6 @@ class FlightTaskCore:
         self._gusts = dr is not None and dr.gust_std[1] > 0
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
-        self.meas: Measurement | None = None
 
     # ================================================================= construction helpers
     def _make_controller(self):
@@ -417,11 +416,6 @@ class FlightTaskCore:
                    self.action, self.consts, self.step_count, self.ev)
         self._ref_stale = False
 
-    def _measure(self) -> Measurement:
-        meas = self.rig.measure()
-        self.meas = meas
-        return meas
-
     def _run_baseline(self, meas: Measurement, worlds=None) -> None:
         """The baseline's ground-station tick (``worlds``: only those, ``meas`` one row each)."""
         r = self.ref if worlds is None else self.ref[worlds]
@@ -443,7 +437,7 @@ class FlightTaskCore:
         if self._ref_stale:
             self._update_reference()
         if worlds is None:
-            meas = self._measure()
+            meas = self.rig.measure()
             idx = self._all
         else:
             idx = np.ascontiguousarray(worlds, dtype=np.int64).reshape(-1)
@@ -471,7 +465,7 @@ class FlightTaskCore:
     def evaluate_sense(self) -> None:
         """:meth:`evaluate` and :meth:`sense` in one pass (valid when no world resets between them:
         the measurement does not touch the true state)."""
-        meas = self._measure()
+        meas = self.rig.measure()
         if self.controller is not None or self.table is None:
             self._update_reference()
             table = self._no_table
