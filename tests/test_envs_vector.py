@@ -13,14 +13,26 @@ from splitflyer_env.envs import ENV_IDS, BicopterVectorEnv
 N = 4
 
 
-def _assert_infos_equal(a: dict, b: dict, path="info"):
+def _assert_infos_equal(a: dict, b: dict, path="info", rtol=0.0, atol=0.0):
+    """Same keys, dtypes and masks; values equal (within rtol/atol for float arrays)."""
     assert set(a) == set(b), f"{path}: keys {sorted(a)} != {sorted(b)}"
     for k in a:
         if isinstance(a[k], dict):
-            _assert_infos_equal(a[k], b[k], f"{path}[{k!r}]")
+            _assert_infos_equal(a[k], b[k], f"{path}[{k!r}]", rtol, atol)
         else:
             assert a[k].dtype == b[k].dtype, f"{path}[{k!r}] dtype {a[k].dtype} != {b[k].dtype}"
-            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{path}[{k!r}]")
+            if a[k].dtype.kind == "f":
+                np.testing.assert_allclose(a[k], b[k], rtol=rtol, atol=atol, err_msg=f"{path}[{k!r}]")
+            else:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{path}[{k!r}]")
+
+
+def _tolerance(env_id: str, action_type: str) -> dict:
+    """Exact everywhere but the quadcopter residual: its decentralised baseline is numpy code whose
+    batched and single-world matmuls may round 1 ulp apart."""
+    if env_id == "SplitFlyer/Quadcopter-v0" and action_type == "residual":
+        return {"rtol": 1e-6, "atol": 1e-9}
+    return {"rtol": 0.0, "atol": 0.0}
 
 
 def _episode_kwargs(**kw):
@@ -86,9 +98,7 @@ def test_same_step_autoreset(env_id, action_type):
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kw)
     assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     np.testing.assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
-    # the residual baseline is numpy code: batched and single-world matmuls may round 1 ulp apart
-    exact = action_type == "motor"
-    close = {"rtol": 0, "atol": 0} if exact else {"rtol": 1e-6, "atol": 1e-9}
+    close = _tolerance(env_id, action_type)
     rng = np.random.default_rng(1)
     finals = 0
     for step in range(60):
@@ -107,8 +117,7 @@ def test_same_step_autoreset(env_id, action_type):
                 np.testing.assert_allclose(f1[k], f2[k], err_msg=f"final obs of world {k} at step {step}", **close)
         else:
             assert "final_obs" not in i1
-        if exact:
-            _assert_infos_equal(i1, i2)
+        _assert_infos_equal(i1, i2, **close)
     assert finals > 0
 
 
@@ -121,7 +130,7 @@ def test_disabled_autoreset_with_reset_mask(action_type):
                         vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}, **kw)
     assert native.metadata["autoreset_mode"] == AutoresetMode.DISABLED
     np.testing.assert_array_equal(native.reset(seed=9)[0], sync.reset(seed=9)[0])
-    close = {"rtol": 0, "atol": 0} if action_type != "residual" else {"rtol": 1e-6, "atol": 1e-9}
+    close = _tolerance("SplitFlyer/Bicopter-v0", action_type)
     rng = np.random.default_rng(2)
     resets = 0
     for step in range(60):
@@ -131,12 +140,13 @@ def test_disabled_autoreset_with_reset_mask(action_type):
         np.testing.assert_allclose(o1, o2, err_msg=f"obs at step {step}", **close)
         np.testing.assert_allclose(r1, r2, **close)
         np.testing.assert_array_equal(t1 | u1, t2 | u2)
+        _assert_infos_equal(i1, i2, **close)
         done = t1 | u1
         if done.any():
             resets += 1
             (o1, i1), (o2, i2) = (env.reset(options={"reset_mask": done.copy()}) for env in (native, sync))
             np.testing.assert_allclose(o1, o2, err_msg=f"obs after the partial reset at step {step}", **close)
-            _assert_infos_equal(i1, i2)
+            _assert_infos_equal(i1, i2, **close)
     assert resets > 0
     with pytest.raises(ValueError, match="reset_mask"):
         native.reset(options={"reset_mask": np.zeros(N, dtype=bool)})
