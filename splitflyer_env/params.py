@@ -501,6 +501,12 @@ class PhysicsModel:
         return cls()
 
     @classmethod
+    def report(cls) -> PhysicsModel:
+        """The baseline report's model: the paper's idealised model with the ground effect on
+        (Crazyflie fit), as the paper scenarios fly by default (take-off and landing near the floor)."""
+        return cls(ground_effect=True)
+
+    @classmethod
     def full(cls) -> PhysicsModel:
         """Every effect on, ground effect by Cheeseman-Bennett."""
         return cls(rotor_inertia=True, rotor_speed_drag=True, asymmetric_motor_lag=True, ground_effect=True,
@@ -511,16 +517,17 @@ class PhysicsModel:
 
     @classmethod
     def parse(cls, value) -> PhysicsModel:
-        """An env's ``physics=`` argument: ``"paper"`` (:meth:`paper`), ``"full"`` (:meth:`full`)
-        or a :class:`PhysicsModel` (as given); anything else raises ``ValueError`` listing them."""
+        """An env's ``physics=`` argument: ``"paper"`` (:meth:`paper`), ``"report"`` (:meth:`report`),
+        ``"full"`` (:meth:`full`) or a :class:`PhysicsModel` (as given); anything else raises
+        ``ValueError`` listing them."""
         if isinstance(value, cls):
             return value
         if isinstance(value, str) and value in PHYSICS_MODEL_NAMES:
-            return cls.paper() if value == "paper" else cls.full()
+            return getattr(cls, value)()
         raise ValueError(f"physics must be one of {list(PHYSICS_MODEL_NAMES)} or a PhysicsModel, got {value!r}")
 
 
-PHYSICS_MODEL_NAMES = ("paper", "full")  # the named models an env's physics= argument accepts
+PHYSICS_MODEL_NAMES = ("paper", "report", "full")  # the named models an env's physics= argument accepts
 
 
 def parameter_table() -> str:

@@ -82,24 +82,22 @@ class Reference:
 
 
 def hover_action(params, quad: bool, action_type: str) -> np.ndarray:
-    """a_hover from the documented action maps: the action whose thrust equals the weight."""
-    fmax, W = params.max_thrust, params.weight
-    if action_type == "motor":  # (a + 1) / 2 * fmax = W / n
-        n = 4 if quad else 2
-        return np.full(n, 2.0 * W / (n * fmax) - 1.0)
-    if action_type == "thrust_torque":  # quad: 2 (a + 1) fmax = W; bicopter: (a + 1) fmax = W
-        a = np.zeros(4 if quad else 3)
-        a[0] = W / (2 * fmax) - 1.0 if quad else W / fmax - 1.0
-        return a
-    return np.zeros(4 if quad else 3)  # residual: 0 is the baseline
+    """a_hover from the documented action maps: 0 in every action type (motor: (a + 1) m g / n;
+    thrust_torque: collective (a + 1) m g; residual: 0 is the baseline)."""
+    return np.zeros((4 if quad else 2) if action_type == "motor" else (4 if quad else 3))
+
+
+def motor_thrust(params, quad: bool, a) -> np.ndarray:
+    """The documented motor map: (a + 1) m g / n_rotors, N (before the motor's saturation)."""
+    return (np.asarray(a, dtype=float) + 1.0) * params.weight / (4 if quad else 2)
 
 
 def thrust_torque_scale(params, quad: bool) -> tuple[np.ndarray, np.ndarray]:
     """(offset, scale) of the documented thrust_torque map: u = offset + scale * a (N, N m)."""
-    fmax, l = params.max_thrust, params.arm_length
+    W, fmax, l = params.weight, params.max_thrust, params.arm_length
     if quad:
-        return np.array([2 * fmax, 0, 0, 0]), np.array([2 * fmax, l * fmax / 2, l * fmax / 2, params.torque_coeff * fmax])
-    return np.array([fmax, 0, 0]), np.array([fmax, l * fmax / 4, l * fmax / 4])
+        return np.array([W, 0, 0, 0]), np.array([W, l * fmax / 2, l * fmax / 2, params.torque_coeff * fmax])
+    return np.array([W, 0, 0]), np.array([W, l * fmax / 4, l * fmax / 4])
 
 
 def rewards(position, quaternion, p_ref, a_clipped, a_hov, tracking_scale, effort_weight, tilt_weight) -> dict:

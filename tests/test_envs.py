@@ -160,7 +160,7 @@ def test_bad_actions():
     obs, *_ = env.step(np.array([3.0, -7.0], np.float32))
     np.testing.assert_array_equal(obs[20:22], [1.0, -1.0])
     core = env.unwrapped.core
-    np.testing.assert_allclose(core.u[0], [core.params.max_thrust, 0.0])
+    np.testing.assert_allclose(core.u[0], [core.params.weight, 0.0])  # (a + 1) m g / 2 at a = 1, -1
     # lists work too
     env.step([0.1, 0.1])
 

@@ -26,6 +26,7 @@ from _task_oracle import (
     hover_action,
     lag_command,
     lowest_foot,
+    motor_thrust,
     rewards,
     rot,
     thrust_torque_scale,
@@ -143,8 +144,10 @@ def test_observation_entries_without_noise(vehicle, action_type, task):
     rng = np.random.default_rng(1)
     prev_rates = s.body_rates
     steps = 10 if (vehicle == "quad" and action_type == "residual") else 30
+    # thrust slightly above hover (+10 %) so a start on the floor lifts off instead of chattering in contact
+    lift = np.zeros(m) if action_type == "residual" else (np.full(m, 0.1) if action_type == "motor" else np.eye(m)[0] * 0.1)
     for k in range(1, steps + 1):
-        a = (a_hov + rng.uniform(-0.15, 0.15, m)).astype(np.float32)
+        a = (a_hov + lift + rng.uniform(-0.15, 0.15, m)).astype(np.float32)
         if k == 4:
             a[0] = 2.5  # clipped in the previous-action entries
         obs, _, term, _, _ = env.step(a)
@@ -295,9 +298,9 @@ def test_gyro_saturates_at_its_range():
 # ====================================================================== actions
 @pytest.mark.parametrize("vehicle", list(VEHICLES))
 def test_motor_action_maps_to_commanded_thrust(vehicle):
-    """Motor action a -> command 0.5 fmax (clip(a) + 1) per motor; the motor thrust follows it
-    with first-order lag motor_tau: f(dt) = c + (f(0) - c) exp(-dt / tau); repeated, f -> c.
-    Out-of-range actions act as their clipped value; a = 0 is half thrust."""
+    """Motor action a -> command (clip(a) + 1) m g / n per motor, saturated at fmax by the motor;
+    the motor thrust follows it with first-order lag motor_tau: f(dt) = c + (f(0) - c) exp(-dt / tau);
+    repeated, f -> c. Out-of-range actions act as their clipped value; a = 0 is hover."""
     env = _make(vehicle, action_type="motor", sensor_noise=False)
     u = env.unwrapped
     p = u.params
@@ -306,7 +309,7 @@ def test_motor_action_maps_to_commanded_thrust(vehicle):
     env.reset(seed=0, options=LEVEL)
     cases = [np.linspace(-0.9, 0.8, n), np.array([3.0, -7.0, 0.5, -0.2])[:n], np.zeros(n), np.ones(n), -np.ones(n)]
     for a in cases:
-        c = 0.5 * p.max_thrust * (np.clip(a, -1, 1) + 1)
+        c = np.minimum(motor_thrust(p, vehicle == "quad", np.clip(a, -1, 1)), p.max_thrust)
         f0 = u.state.motor_thrusts
         env.step(a.astype(np.float32))
         np.testing.assert_allclose(u.state.motor_thrusts, c + (f0 - c) * math.exp(-DT / tau), rtol=1e-7, atol=1e-10)
@@ -314,12 +317,17 @@ def test_motor_action_maps_to_commanded_thrust(vehicle):
     env.reset(seed=0, options=LEVEL)
     for _ in range(25):
         env.step(a)
-    np.testing.assert_allclose(u.state.motor_thrusts, 0.5 * p.max_thrust * (a + 1.0), rtol=1e-4)
+    np.testing.assert_allclose(u.state.motor_thrusts, motor_thrust(p, vehicle == "quad", a), rtol=1e-4)
+    # a = 0 holds the hover thrust: m g in all
+    env.reset(seed=0, options=LEVEL)
+    for _ in range(25):
+        env.step(np.zeros(n, np.float32))
+    assert u.state.motor_thrusts.sum() == pytest.approx(p.weight, rel=1e-4)
 
 
 @pytest.mark.parametrize("module", ["cw", "ccw"])
 def test_bicopter_thrust_torque_action_mapping(module):
-    """Bicopter thrust_torque: collective (a0 + 1) fmax; horizontal inertial torque command
+    """Bicopter thrust_torque: collective (a0 + 1) m g; horizontal inertial torque command
     tau = (a1, a2) l fmax / 4. The board realises it with f0 - f1 = 2 (tau . e_psi) / l (paper,
     Eq. LowLevelLaw), so the world-frame propeller torque l (f0 - f1) e_psi averaged over the
     yaw angle psi is tau. Checked without spin (psi constant over a period) from the commanded
@@ -337,13 +345,14 @@ def test_bicopter_thrust_torque_action_mapping(module):
         env.step(a)
         c = lag_command(f0, u.state.motor_thrusts, p.motor_tau)
         assert np.all((c > 0) & (c < fmax))
-        assert c.sum() == pytest.approx((float(a[0]) + 1) * fmax, rel=1e-7)
+        assert c.sum() == pytest.approx((float(a[0]) + 1) * p.weight, rel=1e-7)
         R = rot(u.state.quaternion)
         torques.append(l * (c[0] - c[1]) * R[:2, 0])  # body x axis: sigma_i l e_2 x f_i e_3 = sigma_i l f_i e_1
     np.testing.assert_allclose(np.mean(torques, axis=0), a[1:].astype(float) * l * fmax / 4, rtol=2e-3, atol=1e-7)
-    # action 0: collective fmax, no torque; out of range: clipped
-    for a, want in ((np.zeros(3), (fmax, 0.0)), (np.array([0.1, 3.0, 0.0]), (1.1 * fmax, l * fmax / 4)),
-                    (np.array([1.7, 0.0, 0.0]), (2 * fmax, 0.0)), (np.array([0.1, -2.0, 0.0]), (1.1 * fmax, -l * fmax / 4))):
+    # action 0: collective m g (hover), no torque; out of range: clipped
+    W = p.weight
+    for a, want in ((np.zeros(3), (W, 0.0)), (np.array([0.1, 3.0, 0.0]), (1.1 * W, l * fmax / 4)),
+                    (np.array([0.5, 0.0, 0.0]), (1.5 * W, 0.0)), (np.array([0.1, -2.0, 0.0]), (1.1 * W, -l * fmax / 4))):
         env.reset(seed=0, options=LEVEL)
         f0 = u.state.motor_thrusts
         env.step(a.astype(np.float32))
@@ -353,7 +362,7 @@ def test_bicopter_thrust_torque_action_mapping(module):
 
 
 def test_quadcopter_thrust_torque_action_mapping():
-    """Quadcopter thrust_torque: (T, tau_x, tau_y, tau_z) = (2 (a0 + 1) fmax, a1 l fmax / 2,
+    """Quadcopter thrust_torque: (T, tau_x, tau_y, tau_z) = ((a0 + 1) m g, a1 l fmax / 2,
     a2 l fmax / 2, a3 c fmax), mixed exactly: the commanded motor thrusts (recovered from the
     true motor states through the lag) have this wrench under the rotor geometry."""
     env = _make("quad", action_type="thrust_torque", sensor_noise=False)
@@ -368,7 +377,7 @@ def test_quadcopter_thrust_torque_action_mapping():
         c = lag_command(f0, u.state.motor_thrusts, p.cw.motor_tau)
         assert np.all((c > 0) & (c < p.max_thrust))
         np.testing.assert_allclose(A @ c, off + scale * a.astype(np.float32), rtol=1e-6, atol=1e-10)
-    assert 2 * p.max_thrust == pytest.approx(off[0])  # a = 0: collective 2 fmax
+    assert p.weight == pytest.approx(off[0])  # a = 0: collective m g, hover
 
 
 @pytest.mark.parametrize("module", ["cw", "ccw"])
@@ -647,8 +656,8 @@ def test_randomised_motor_and_mass_are_applied(vehicle):
     """The drawn parameters reach the physics: with the motors cut (a = -1) from hover thrust,
     the thrust decays as exp(-t / motor_tau of the episode) and the vertical velocity after one
     period is (F0 tau (1 - e^-dt/tau)) / m_episode - g dt (level, at rest, no wind); at a = +1
-    the motors follow min(fmax_nominal, fmax_episode) (the action map is nominal, the limit is
-    the episode's)."""
+    the motors follow min(2 m_nominal g / n, fmax_episode) (the action map is nominal, the limit
+    is the episode's)."""
     dr = {"wind_speed": (0.0, 0.0), "gust_std": (0.0, 0.0)}
     env = _make(vehicle, action_type="motor", sensor_noise=False, domain_randomization=dr)
     u = env.unwrapped
@@ -670,7 +679,7 @@ def test_randomised_motor_and_mass_are_applied(vehicle):
             assert abs(u.state.velocity[2] - vz) < 0.3 * abs(wrong - vz)
         f0 = u.state.motor_thrusts
         env.step(np.ones(n, np.float32))
-        c = min(fmax_nom, ep.max_thrust)
+        c = min(motor_thrust(u.params, vehicle == "quad", 1.0), ep.max_thrust)
         below += ep.max_thrust < fmax_nom
         np.testing.assert_allclose(u.state.motor_thrusts, c + (f0 - c) * math.exp(-DT / tau), rtol=1e-7)
     assert 0 < below < 6  # both sides of the nominal limit were exercised
@@ -861,7 +870,7 @@ def test_launch_platform_start(vehicle):
     env = _make(vehicle, action_type="motor", sensor_noise=False, start="launch_platform")
     env.reset(seed=0)
     n = _n_motors(vehicle)
-    a_frac = lambda frac: np.full(n, 2 * frac * p.weight / (n * p.max_thrust) - 1, np.float32)  # noqa: E731
+    a_frac = lambda frac: np.full(n, frac - 1, np.float32)  # noqa: E731  (a + 1) m g / n: total frac m g
     for _ in range(30):
         env.step(a_frac(0.97))
     assert env.unwrapped.core.sim.on_platform[0]

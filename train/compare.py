@@ -42,6 +42,9 @@ from .config import load
 EVAL_SEED = 1_000_000_000  # evaluation episode j: seed EVAL_SEED + j, for every row (training seeds are < 10**6)
 HELD_OUT_DISTURBANCE = {"wind_speed": (0.5, 1.0), "gust_std": (0.3, 0.5), "mocap_latency": (0.03, 0.05)}
 
+# the paper report's conditions (the baseline report's model and its calibrated lab air-flow force,
+# splitflyer_env.disturbance), under every condition below and in the training configs
+PAPER_CONDITIONS = {"physics": "report", "disturbance": "lab"}
 # name -> (env kwargs, held out?, what). Training: random trajectories with domain randomisation.
 _COMMON = {
     "training conditions (random trajectories, DR)": (
@@ -81,7 +84,7 @@ HEADLINE = {"bicopter": "paper circle, DR", "quadcopter": "paper ellipse, DR"}
 ENV_IDS = {"bicopter": "SplitFlyer/Bicopter-v0", "quadcopter": "SplitFlyer/Quadcopter-v0"}
 # condition keys: the learned row's own interface (action type, scales, rates) comes from its training config
 CONDITION_KEYS = ("task", "trajectory", "trajectory_kwargs", "domain_randomization", "start", "episode_length",
-                  "hover_position", "max_episode_steps")
+                  "hover_position", "max_episode_steps", "physics", "disturbance")
 RATE_METRICS = ("success", "crash")
 COLUMNS = ("h_rms", "v_rms", "success", "crash", "effort", "torque_active", "spin_dev")
 COLUMN_TITLES = {"h_rms": "h-RMS (m)", "v_rms": "v-RMS (m)", "success": "success", "crash": "crash",
@@ -214,7 +217,7 @@ def evaluate(vehicle: str, rows: list[Row], episodes: int, overrides: dict, reco
     for cond, (kwargs, _, _) in CONDITIONS[vehicle].items():
         out[cond] = {}
         for row in rows:
-            env_kwargs = {**row.env_kwargs, **kwargs, **overrides}
+            env_kwargs = {**row.env_kwargs, **PAPER_CONDITIONS, **kwargs, **overrides}
             out[cond][row.name] = rollout(ENV_IDS[vehicle], env_kwargs, row.policies, episodes, EVAL_SEED,
                                           record=record if cond == HEADLINE[vehicle] else None)
     return out
@@ -414,8 +417,9 @@ def write_report(out: Path, sections: list[str], args_line: str, spec: dict, qui
         "probability of improvement (rliable) of the row over the calibrated baseline, with its 95 % interval;",
         "* training wall-clock: as recorded in each run's `metadata.json` (hardware, versions and command there too); "
         "the machine may have been shared during training.", "",
-        "The paper's calibrated lab disturbance is not yet an env option, so the 'paper' conditions fly the "
-        "env's sensor model without it.", "",
+        "Every condition flies the paper report's conditions (`physics=\"report\"`: the paper's model with the "
+        "Crazyflie ground-effect fit; `disturbance=\"lab\"`: the report's calibrated air-flow force, 0.15 m/s^2, "
+        "1 s; the default sensors), as the training configs do; the conditions below add to them.", "",
     ]
     path = out / "README.md"
     path.write_text("\n".join(head + sections) + "\n")

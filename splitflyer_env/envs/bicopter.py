@@ -26,8 +26,11 @@ class BicopterEnv(SplitFlyerEnv):
 
     | Num | Action                                   | Maps to                         | Unit |
     |-----|------------------------------------------|---------------------------------|------|
-    | 0   | thrust command of propeller 0 (sigma +1) | (a + 1) / 2 * max_thrust        | N    |
-    | 1   | thrust command of propeller 1 (sigma -1) | (a + 1) / 2 * max_thrust        | N    |
+    | 0   | thrust command of propeller 0 (sigma +1) | (a + 1) * m g / 2               | N    |
+    | 1   | thrust command of propeller 1 (sigma -1) | (a + 1) * m g / 2               | N    |
+
+    Action 0 holds hover (nominal parameters), -1 is idle; commands above max_thrust (a > 0.73)
+    saturate in the motor model.
 
     ``action_type="thrust_torque"`` (default, act_dim 3): the ground-station interface of the
     paper; the flight board turns it into motor thrusts at 200 Hz from its psi estimate
@@ -35,7 +38,7 @@ class BicopterEnv(SplitFlyerEnv):
 
     | Num | Action                                      | Maps to                              | Unit |
     |-----|---------------------------------------------|--------------------------------------|------|
-    | 0   | collective thrust                           | (a + 1) * max_thrust (0 .. 2 f_max)  | N    |
+    | 0   | collective thrust (0 holds hover)           | (a + 1) * m g (0 .. 2 m g)           | N    |
     | 1   | horizontal torque command, x_w component    | a * l * max_thrust / 4 (3.3 mN m)    | N m  |
     | 2   | horizontal torque command, y_w component    | a * l * max_thrust / 4               | N m  |
 
@@ -70,8 +73,8 @@ class BicopterEnv(SplitFlyerEnv):
     Bounded, from the true state after the step; every term is in ``info``:
 
     * ``reward_tracking`` = exp(-|p - p_ref| / tracking_scale), in (0, 1];
-    * ``reward_effort`` = -effort_weight * mean((a - a_hover)^2), a_hover the action that holds
-      hover (residual: 0), in [-4 effort_weight, 0];
+    * ``reward_effort`` = -effort_weight * mean(a^2) of the clipped action (0 holds hover in
+      every action type; residual: 0 is the baseline), in [-effort_weight, 0];
     * ``reward_tilt`` = -tilt_weight * (1 - z_b . e_3), in [-2 tilt_weight, 0].
 
     ``reward = reward_tracking + reward_effort + reward_tilt``.
@@ -141,11 +144,16 @@ class BicopterEnv(SplitFlyerEnv):
     | render_mode         | None             | "rgb_array" (uint8 (H, W, 3), headless) or "human"            |
     | render_size         | (400, 400)       | frame width, height in pixels                                 |
     | physics             | "paper"          | the simulator's model: "paper" (``PhysicsModel.paper()``, the |
-    |                     |                  | paper's idealised model, no ground effect), "full"            |
+    |                     |                  | paper's idealised model, no ground effect), "report" (the     |
+    |                     |                  | baseline report's: paper + Crazyflie ground-effect fit), "full"|
     |                     |                  | (``PhysicsModel.full()``: rotor momentum, rotor-speed drag,   |
     |                     |                  | asymmetric motor lag, Cheeseman-Bennett ground effect) or a   |
     |                     |                  | ``PhysicsModel``; headline rows of both in                    |
     |                     |                  | ``baselines/reports/uncertainty.md``                          |
+    | disturbance         | None             | the report's lab air-flow force (``splitflyer_env.disturbance``:|
+    |                     |                  | OU acceleration, force m a): None, "lab" (0.15 m/s^2, 1 s), a |
+    |                     |                  | ``Disturbance`` or a dict of its fields. The paper's flight   |
+    |                     |                  | conditions: ``physics="report", disturbance="lab"``           |
 
     Unknown arguments raise ``ValueError`` (also a ``TypeError``) listing the valid ones. Every
     argument is validated by one table (``splitflyer_env.envs.config.ARGS``: type, range, shape,
@@ -185,6 +193,9 @@ class BicopterEnv(SplitFlyerEnv):
     ## Version History
 
     * v0: initial version.
+    * v0, 2026-12-15: ``motor`` and ``thrust_torque`` actions centred on hover (action 0 holds
+      hover; before, 0 asked half of the thrust range and the vehicle sank); the effort reward is
+      now mean(a^2) for every action type. The id stays v0 until the first release.
     """
 
     vehicle = "bicopter"

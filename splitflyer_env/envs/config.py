@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .._args import Arg, is_number, table
+from ..disturbance import Disturbance
 from ..limits import MAX_START_ANGLE, MAX_START_SPEED, MAX_START_YAW_RATE, check_integrable, check_sensor_params
 from ..params import BicopterParams, PhysicsModel, QuadParams, RateConfig
 from ..sensors import MAX_MOCAP_LATENCY, SensorParams
@@ -206,6 +207,7 @@ class EnvConfig:
     baseline_gains: object
     render_size: tuple[int, int]
     physics: PhysicsModel = PhysicsModel()  # the simulator's effects (make_config's physics=; default the paper's)
+    disturbance: Disturbance = Disturbance()  # the report's lab air-flow force (make_config's disturbance=; default off)
 
     @property
     def is_quad(self) -> bool:
@@ -464,6 +466,7 @@ def make_config(
     baseline_gains=None,
     render_size=(400, 400),
     physics="paper",
+    disturbance=None,
 ) -> EnvConfig:
     """Validate the env arguments (documented in the env class docstrings; ranges in :data:`ARGS`)."""
     A = ARGS
@@ -572,6 +575,7 @@ def make_config(
         baseline_gains=baseline_gains,
         render_size=(width, height),
         physics=physics,
+        disturbance=Disturbance.parse(disturbance),
     )
 
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import dynamics
 from .._snapshot import capture, restore
+from ..disturbance import DisturbanceProcess
 from ..params import BicopterParams, QuadParams
 from ..rig import FlightRig, Measurement
 from ..sensors import SensorParams
@@ -176,30 +177,31 @@ class FlightTaskCore:
         n_rot = p.num_rotors
         self.n_rotors = n_rot
         if self.is_quad:
-            # thrust_torque scales: collective thrust 0..4 fmax; |tau_xy| <= l fmax / 2; |tau_z| <= c fmax
-            tt_scale = np.array([2 * fmax, 0.5 * p.arm_length * fmax, 0.5 * p.arm_length * fmax, p.torque_coeff * fmax])
-            tt_offset = np.array([2 * fmax, 0.0, 0.0, 0.0])
+            # thrust_torque scales: collective thrust (a + 1) m g; |tau_xy| <= l fmax / 2; |tau_z| <= c fmax
+            tt_scale = np.array([p.weight, 0.5 * p.arm_length * fmax, 0.5 * p.arm_length * fmax, p.torque_coeff * fmax])
+            tt_offset = np.array([p.weight, 0.0, 0.0, 0.0])
             from ..controllers.quad import allocation_matrix
 
             self.mixer = np.linalg.inv(allocation_matrix(p))
         else:
-            # thrust_torque scales: collective thrust 0..2 fmax; |tau_x|, |tau_y| <= l fmax / 4
-            tt_scale = np.array([fmax, 0.25 * p.arm_length * fmax, 0.25 * p.arm_length * fmax])
-            tt_offset = np.array([fmax, 0.0, 0.0])
+            # thrust_torque scales: collective thrust (a + 1) m g; |tau_x|, |tau_y| <= l fmax / 4
+            tt_scale = np.array([p.weight, 0.25 * p.arm_length * fmax, 0.25 * p.arm_length * fmax])
+            tt_offset = np.array([p.weight, 0.0, 0.0])
             self.mixer = None
         self.tt_scale, self.tt_offset = tt_scale, tt_offset
-        hover_T = p.weight
+        # motor and thrust_torque (and so the residual's thrust range): the thrust channels map
+        # a -> hover (1 + a) (nominal params), so action 0 holds hover, -1 is idle and 1 asks twice
+        # hover (above max_thrust: the motors saturate), the multi-agent env's convention
         if self.action_type == MOTOR:
             self.act_dim = n_rot
-            self.a_scale = np.full(n_rot, 0.5 * fmax)
-            self.a_offset = np.full(n_rot, 0.5 * fmax)
-            self.a_hover = np.full(n_rot, 2 * p.hover_thrust_per_motor / fmax - 1.0)
+            self.a_scale = np.full(n_rot, p.hover_thrust_per_motor)
+            self.a_offset = np.full(n_rot, p.hover_thrust_per_motor)
+            self.a_hover = np.zeros(n_rot)
             self.a_idle = np.full(n_rot, -1.0)
         elif self.action_type == THRUST_TORQUE:
             self.act_dim = len(tt_scale)
             self.a_scale, self.a_offset = tt_scale.copy(), tt_offset.copy()
             self.a_hover = np.zeros(self.act_dim)
-            self.a_hover[0] = (hover_T - tt_offset[0]) / tt_scale[0]
             self.a_idle = np.zeros(self.act_dim)
             self.a_idle[0] = -1.0
         else:
@@ -253,6 +255,11 @@ class FlightTaskCore:
         self.gust_state = np.zeros(n, dtype=np.uint64)
         self._gust_decay = math.exp(-self.dt / dr.gust_tau) if dr is not None else 0.0
         self._gusts = dr is not None and dr.gust_std[1] > 0
+        # the report's lab air-flow force (splitflyer_env.disturbance), from its own per-world streams
+        self.disturbance = None
+        if cfg.disturbance.active:
+            self.disturbance_noise = PerWorldNormal(n)
+            self.disturbance = DisturbanceProcess(cfg.disturbance, n, self.disturbance_noise, self.dt)
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
 
@@ -319,6 +326,8 @@ class FlightTaskCore:
             pos[j], vel[j], rpy[j], rates[j] = episode.draw_start(rng, start, p0[j], self.params)
             drs.append(episode.draw_randomization(self.dr, rng) if self.dr is not None else None)
             keys[j] = rng.integers(0, 2**63, size=2, dtype=np.int64).astype(np.uint64)
+        if self.disturbance is not None:  # drawn after the others: with the disturbance off nothing changes
+            dkeys = np.array([rng.integers(0, 2**63, dtype=np.int64) for rng in rngs]).astype(np.uint64)
         self._apply_overrides(options, idx, pos, vel, rpy, rates, start)
         on_platform = start == "launch_platform"
         if on_platform:
@@ -332,6 +341,9 @@ class FlightTaskCore:
             self._apply_randomization(int(w), drs[j])
         self.noise.seed_worlds(idx, keys[:, 0])
         self.gust_state[idx] = keys[:, 1]
+        if self.disturbance is not None:
+            self.disturbance_noise.seed_worlds(idx, dkeys)
+            self.disturbance.restart(idx, self.disturbance_noise.normals(idx, (3,)))
         with self.noise.resetting(idx):
             self.rig.reset(
                 idx, position=pos, velocity=vel, quaternion=quat, body_rates=rates, thrusts=thrusts,
@@ -419,6 +431,8 @@ class FlightTaskCore:
             w, i = divmod(int(bad), self.act_dim)
             where = f"action[{i}]" if self.N == 1 else f"action[{w}, {i}]"
             raise ValueError(f"{where} is {a.reshape(-1)[bad]!r}: actions must be finite")
+        if self.disturbance is not None:  # held over the control period, as in the paper scenarios
+            np.multiply(self.sim.mass[:, None], self.disturbance.step(), out=self.sim.external_force)
         try:
             if self.action_type == MOTOR:
                 self.rig.step_motors(self.u)

@@ -21,14 +21,15 @@ class QuadcopterEnv(SplitFlyerEnv):
     ``Box(-1, 1, (4,), float32)``. Values outside [-1, 1] are clipped; a wrong shape or a NaN /
     inf raises ``ValueError``. Held for one control period (10 ms).
 
-    ``action_type="motor"``: thrust command of motor i = (a_i + 1) / 2 * max_thrust, N.
+    ``action_type="motor"``: thrust command of motor i = (a_i + 1) * m g / 4, N: action 0 holds
+    hover (nominal parameters), -1 is idle; commands above max_thrust (a_i > 0.63) saturate.
 
     ``action_type="thrust_torque"`` (default): collective thrust and body torques, mixed into the
     four motor thrusts by the exact allocation of the rotor geometry:
 
     | Num | Action                 | Maps to                                   | Unit |
     |-----|------------------------|-------------------------------------------|------|
-    | 0   | collective thrust      | 2 (a + 1) max_thrust (0 .. 4 f_max)       | N    |
+    | 0   | collective thrust      | (a + 1) m g (0 .. 2 m g; 0 holds hover)   | N    |
     | 1   | body torque tau_x      | a * l * max_thrust / 2 (6.6 mN m)         | N m  |
     | 2   | body torque tau_y      | a * l * max_thrust / 2                    | N m  |
     | 3   | body torque tau_z      | a * c * max_thrust (1.3 mN m)             | N m  |
@@ -69,6 +70,10 @@ class QuadcopterEnv(SplitFlyerEnv):
     ## Version History
 
     * v0: initial version.
+    * v0, 2026-12-15: ``motor`` and ``thrust_torque`` actions centred on hover (action 0 holds
+      hover; before, 0 asked half of the thrust range and the quadcopter fell, crashing at 1.3 s);
+      the effort reward is now mean(a^2) for every action type. The id stays v0 until the
+      first release.
     """
 
     vehicle = "quadcopter"

@@ -31,6 +31,8 @@ from ..controllers.bicopter import BicopterGains
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import QuadGains
 from ..controllers.stack import FlightStack
+from ..disturbance import LAB_DISTURBANCE, Disturbance
+from ..disturbance import DisturbanceProcess as _DisturbanceProcess
 from ..params import BicopterParams, PhysicsModel, QuadParams
 from ..rig import FlightRig
 from ..sensors import SensorParams
@@ -62,54 +64,6 @@ def _sim_options(physics: PhysicsModel | None) -> dict:
     if not isinstance(physics, PhysicsModel):
         raise ValueError(f"physics must be a PhysicsModel or None, got {physics!r}")
     return dict(physics=physics)
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """Random air-flow force on each vehicle: per-axis Ornstein-Uhlenbeck acceleration.
-
-    ``accel_std`` (m/s^2, stationary std per horizontal axis; vertical ``vertical_ratio`` of it)
-    and correlation time ``tau`` (s). The force is ``mass * a`` in the world frame, applied through
-    the simulator's external-force hook and held over each control period. It stands for the
-    room's recirculating downwash and draughts, which the rotor-drag model alone does not
-    produce; its level is calibrated (see ``baselines/reports``). ``none()`` disables it.
-    """
-
-    accel_std: float = 0.0
-    tau: float = 1.0
-    vertical_ratio: float = 0.5
-
-    def __post_init__(self) -> None:
-        for k in ("accel_std", "tau", "vertical_ratio"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"Disturbance.{k} must be a non-negative number, got {v!r}")
-        if self.tau <= 0:
-            raise ValueError("Disturbance.tau must be positive")
-
-    @classmethod
-    def none(cls) -> Disturbance:
-        return cls(accel_std=0.0)
-
-
-LAB_DISTURBANCE = Disturbance(accel_std=0.15, tau=1.0, vertical_ratio=0.5)  # calibrated lab air flow (~0.9 deg tilt-equivalent); sensitivity in the report
-
-
-class _DisturbanceProcess:
-    def __init__(self, d: Disturbance, num_worlds: int, rng: np.random.Generator, dt: float):
-        self.d = d
-        self.rng = rng
-        self.a = np.zeros((num_worlds, 3))
-        self.decay = math.exp(-dt / d.tau)
-        self.scale = np.array([1.0, 1.0, d.vertical_ratio]) * d.accel_std
-        if d.accel_std > 0:
-            self.a = self.rng.standard_normal((num_worlds, 3)) * self.scale
-
-    def step(self) -> np.ndarray:
-        if self.d.accel_std > 0:
-            w = self.rng.standard_normal(self.a.shape)
-            self.a = self.decay * self.a + math.sqrt(1 - self.decay**2) * self.scale * w
-        return self.a
 
 
 @dataclass

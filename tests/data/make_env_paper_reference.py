@@ -3,7 +3,10 @@
 The committed JSON was computed on the code *before* the envs took a ``physics=`` argument
 (commit 98291ca, main; the ``multiagent_midair`` entries regenerated after the stated fix of the
 released module's residual thrust and its observed baseline, branch ``mameaning``, with the
-single-agent entries checked unchanged); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
+single-agent entries checked unchanged; the single-agent entries regenerated after the stated
+change of the motor / thrust_torque action maps to hover-centred ones, 2026-12-15, with the old
+seeded actions converted to the new units the true states agreed with the old entries to 1e-15,
+and the multi-agent entries unchanged); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
 default) still reproduce it bit for bit. ``env_kwargs`` let the tests build the same episodes
 with other arguments (e.g. ``physics="full"`` as the negative control).
 Run: ``PYTHONPATH=$PWD python tests/data/make_env_paper_reference.py``.
