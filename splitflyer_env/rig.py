@@ -346,6 +346,31 @@ class FlightRig:
         self._u3[:, 1:] = tau
         self._run(onboard.MODE_THRUST_TORQUE, self._u3)
 
+    def step_compiled(self, period, *law_args) -> None:
+        """One control period with a compiled on-board law (no Python per tick).
+
+        ``period`` is a numba control period with the signature of
+        :func:`splitflyer_env.controllers.firmware.firmware_period` (the flight software on the
+        boards): the rig's arrays as :func:`~splitflyer_env.onboard.control_period` takes them
+        (state, gyro noise, ticks, substeps, sensor rows, boards, physics, the attitude
+        estimators), then ``law_args`` and whether the gyros are in the quadcopter frame. The
+        rig draws the same noise blocks as :meth:`step_onboard`. Raises
+        :class:`NonFiniteStateError` listing worlds whose state or command turned non-finite
+        (frozen; every other world completes the period).
+        """
+        sim = self.sim
+        gyro_noise = self._gyro_noise()
+        acc_noise = self._gyro_noise() if self._onboard_att else gyro_noise  # (unread when off)
+        n_bad = period(
+            sim.state, gyro_noise, self.rates.onboard_per_control, self.rates.substeps_per_onboard, self._sp,
+            self._bias, self._gyro, self._psi, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag,
+            sim._status, self._ucmd, sim.active, np.uint8(self._onboard_att), acc_noise, self._acc_bias,
+            self.board_position, self._v_prev, self._w_prev, self._accel, self._q_est, self._int_fb,
+            *law_args, self.is_quad,
+        )
+        if n_bad:
+            raise NonFiniteStateError(np.flatnonzero(sim._status & dynamics.STATUS_NONFINITE))
+
     def step_onboard(self, onboard_law) -> None:
         """Advance one control period, calling ``onboard_law(gyro, psi)`` at every on-board tick.
 

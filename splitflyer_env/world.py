@@ -281,6 +281,14 @@ class SplitFlyerWorld:
         ``module_law(gyro (2R, 1, 3), psi (2R, 1)) -> (2R, 2)`` for the module bodies."""
         return self._run(lambda: self.quad.step_onboard(quad_law), lambda: self.modules.step_onboard(module_law))
 
+    def step_compiled(self, period, quad_args: tuple, module_args: tuple) -> np.ndarray:
+        """A compiled on-board law at every tick (no Python per tick): ``period`` (see
+        :meth:`FlightRig.step_compiled`) on the docked bodies with ``quad_args`` and on the module
+        bodies with ``module_args`` (module k of robot r is module-rig row ``2 r + k``). Returns
+        (R, 2) non-finite flags."""
+        return self._run(lambda: self.quad.step_compiled(period, *quad_args),
+                         lambda: self.modules.step_compiled(period, *module_args))
+
     # ----------------------------------------------------------------- sensing
     def measure(self, robots=None) -> Measurement:
         """Every module's view, (R, 2, ...) arrays: mocap position / velocity estimate of the

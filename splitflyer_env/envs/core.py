@@ -23,13 +23,13 @@ evolves exactly as a single env given the same generator.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
 from .. import dynamics
 from .._snapshot import capture, restore
+from ..controllers import firmware as FW
 from ..params import BicopterParams, QuadParams
 from ..rig import FlightRig, Measurement
 from ..sensors import SensorParams
@@ -423,8 +423,9 @@ class FlightTaskCore:
             if self.action_type == MOTOR:
                 self.rig.step_motors(self.u)
             elif self.controller is not None and self.is_quad:
-                # the baseline's attitude loop runs at every on-board tick; the residual is held
-                self.rig.step_onboard(self._quad_residual_law)
+                # the baseline's attitude loop runs at every on-board tick (compiled, inside the
+                # control period); the residual is held
+                self.controller.step(self.rig, self.u)
             elif self.is_quad:
                 K.mix(self.u, self.mixer, self.motor_u)
                 self.rig.step_motors(self.motor_u)
@@ -479,52 +480,21 @@ class FlightTaskCore:
     def _run_baseline(self, meas: Measurement, worlds=None) -> None:
         """The baseline's ground-station tick (``worlds``: only those, ``meas`` one row each).
 
-        A world whose measurement is not finite (its state blew up) gets a placeholder row, so the
-        controller (which refuses non-finite input) still runs every other world unchanged, and is
-        flagged non-finite.
+        A world whose measurement is not finite (its state blew up) gets a placeholder row (zeros,
+        identity rotation) inside the compiled tick, so the controller still runs every other
+        world unchanged, and is flagged non-finite.
         """
-        meas = self._finite_measurement(meas, self._all if worlds is None else worlds)
         r = self.ref if worlds is None else self.ref[worlds]
         idx = slice(None) if worlds is None else worlds
-        if self.is_quad:
-            self.controller.update(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9], worlds=worlds)
-            self.base_u[idx] = self.controller.last[idx]
-        else:
-            T, tau = self.controller(meas, r[:, 0:3], r[:, 3:6], r[:, 6:9], worlds=worlds)
-            self.base_u[idx, 0] = T
-            self.base_u[idx, 1:] = tau
+        bad = self.controller.tick(meas, r, worlds, self.base_u)
+        if bad is not None:
+            self.nonfinite[(self._all if worlds is None else np.asarray(worlds))[bad]] = True
         rows = self.base_u[idx]
         if not dynamics.commands_finite(rows):  # never a non-finite baseline command into the rig
             ok = np.isfinite(rows).all(axis=1)
             rows[~ok] = 0.0
             self.base_u[idx] = rows
             self.nonfinite[(self._all if worlds is None else np.asarray(worlds))[~ok]] = True
-
-    def _finite_measurement(self, meas: Measurement, worlds) -> Measurement:
-        """``meas`` with its non-finite rows replaced by zeros (identity rotation); flags those
-        ``worlds`` (one per row) non-finite."""
-        # (optional fields a rig leaves None, e.g. the boards' attitude estimates, are left out)
-        arrays = {f.name: getattr(meas, f.name) for f in dataclasses.fields(meas) if getattr(meas, f.name) is not None}
-        k = meas.position.shape[0]
-        # compiled check of each (k, ...) array as (k, -1): a few hundred ns each
-        if all(dynamics.commands_finite(np.ascontiguousarray(a).reshape(k, -1)) for a in arrays.values()):
-            return meas
-        bad = np.zeros(k, dtype=bool)
-        for a in arrays.values():
-            bad |= ~np.isfinite(a).reshape(k, -1).all(axis=1)
-        self.nonfinite[np.asarray(worlds)[bad]] = True
-        out = {}
-        for name, a in arrays.items():
-            a = np.array(a, dtype=float)
-            a[bad] = np.eye(3) if name == "rotation" else 0.0
-            out[name] = a
-        return Measurement(**out)
-
-    def _quad_residual_law(self, gyro, psi) -> np.ndarray:
-        if not dynamics.commands_finite(gyro.reshape(gyro.shape[0], -1)):
-            # a blown-up world's gyro: the rig freezes that world; keep the controller running
-            gyro[~np.isfinite(gyro).reshape(gyro.shape[0], -1).all(axis=1)] = 0.0
-        return self.controller.motors(gyro, self.u)
 
     def sense(self, worlds=None) -> None:
         """The rig's measurement of this control tick -> ``obs`` of every world (or of ``worlds``
@@ -582,9 +552,9 @@ class FlightTaskCore:
 class _BicopterResidualBaseline:
     """The bicopter baseline for residual actions: the module's flight software
     (:class:`~splitflyer_env.controllers.stack.ModuleFlightSoftware`, the same object the paper's
-    scenarios fly) with the bicopter law forced (a bicopter env knows what it flies) and no
-    wrong-module check (a residual policy may spin the module backwards before it learns).
-    ``__call__`` is its ground-station tick; the env adds the residual and the rig runs the
+    scenarios fly, compiled) with the bicopter law forced (a bicopter env knows what it flies) and
+    no wrong-module check (a residual policy may spin the module backwards before it learns).
+    :meth:`tick` is its ground-station tick; the env adds the residual and the rig runs the
     compiled torque generation of the same law."""
 
     def __init__(self, params: BicopterParams, num_worlds: int, rates, gains):
@@ -596,11 +566,19 @@ class _BicopterResidualBaseline:
     def reset(self, worlds) -> None:
         self.software.reset(worlds)
 
-    def __call__(self, meas: Measurement, p_d, v_d, a_d, worlds=None):
+    def tick(self, meas: Measurement, ref: np.ndarray, worlds, base_u: np.ndarray) -> np.ndarray | None:
+        """Ground tick on ``meas`` (the rig's measurement of ``worlds``, one row each) with the
+        reference rows ``ref`` (k, 9); the command (T, tau) into those rows of ``base_u``;
+        returns the (k,) mask of non-finite measurement rows (placeholders, see ``_run_baseline``)
+        or None."""
         sw = self.software
-        sw.ground_tick(meas, None, p_d, v_d, a_d, worlds=worlds)
-        idx = slice(None) if worlds is None else worlds
-        return sw.T[idx], sw.tau[idx]
+        rows = sw._all if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
+        cmd = base_u if worlds is None else np.empty((rows.shape[0], 3))
+        bad = sw.tick_arrays(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, sw._no_det,
+                             np.ascontiguousarray(ref), sw._yaw0, sw._ones[:rows.shape[0]], sw._no_body, True, cmd)
+        if worlds is not None:
+            base_u[worlds] = cmd
+        return bad
 
 
 class _QuadResidualBaseline:
@@ -609,37 +587,59 @@ class _QuadResidualBaseline:
     The two modules' flight software (:class:`~splitflyer_env.controllers.stack.ModuleFlightSoftware`,
     the objects the scenarios and the multi-agent env fly) with the quadcopter law forced: own
     gyro, own integrator and attitude estimate, own two motors; the ground-station part at the
-    control rate and the attitude loop at every on-board tick. The residual ``du`` (T, M) is
-    added to each module's (T, M) before its mixer rows, so ``du = 0`` is exactly
-    :class:`~splitflyer_env.controllers.quad.DecentralizedQuadController`. ``last`` holds the
-    mean of the two modules' (T, M) at the latest on-board tick (zeros after a reset).
+    control rate and the attitude loop at every on-board tick, inside the rig's compiled control
+    period. The residual ``du`` (T, M) is added to each module's (T, M) before its mixer rows, so
+    ``du = 0`` is exactly the decentralised baseline the scenarios fly
+    (:class:`~splitflyer_env.controllers.stack.FlightStack`). ``last`` is the mean of the two
+    modules' (T, M) at the latest on-board tick (zeros after a reset).
     """
 
+    # the kernels' argument tuples: views of the modules' own arrays (rebuilt with the object, not copied)
+    _STATE_CONSTANTS = ("_fw", "_boards", "_no_att")
+
     def __init__(self, params: QuadParams, num_worlds: int, rates, gains):
-        from ..controllers.stack import ModuleFlightSoftware
+        from ..controllers.stack import ModuleFlightSoftware, _default_map
 
         self.params = params
         self.modules = tuple(ModuleFlightSoftware(m, num_worlds, quad_params=params, quad_gains=gains,
                                                   control_hz=rates.control_hz, onboard_hz=rates.onboard_hz, mode="quad")
                              for m in (params.cw, params.ccw))
-        self.last = np.zeros((num_worlds, 4))
+        self._fw = tuple(zip(*(m.firmware for m in self.modules)))
+        self._boards = _default_map(num_worlds, 2)  # board k runs module k's software on world w
+        self._no_att = np.zeros((0, 2, 3, 3))  # the mocap rotation restarts the attitude estimates
 
     def reset(self, worlds) -> None:
         for m in self.modules:
             m.reset(worlds)
-        self.last[worlds] = 0.0
 
-    def update(self, meas: Measurement, p_d, v_d, a_d, worlds=None) -> None:
-        # both boards get the ground station's feedback of the quadcopter body (its own frame)
-        for m in self.modules:
-            m.ground_tick(meas, None, p_d, v_d, a_d, worlds=worlds, body_view=meas)
-
-    def motors(self, gyro, du) -> np.ndarray:
-        out = np.empty((gyro.shape[0], 4))
-        self.last[:] = 0.0
-        for k, m in enumerate(self.modules):
-            m.residual[:] = du
-            out[:, 2 * k:2 * k + 2] = m.onboard(gyro[:, k], None, body_gyro=True)
-            self.last[:, 0] += 0.5 * m.last_T
-            self.last[:, 1:] += 0.5 * m.last_M
+    @property
+    def last(self) -> np.ndarray:
+        a, b = self.modules
+        out = np.empty((a.num_worlds, 4))
+        FW.mean_last_command(a._f, b._f, a._all, out)
         return out
+
+    def tick(self, meas: Measurement, ref: np.ndarray, worlds, base_u: np.ndarray) -> np.ndarray | None:
+        """Both boards' ground ticks on the ground station's feedback of the quadcopter body (its
+        own frame); ``base_u`` rows: :attr:`last`; returns the (k,) non-finite row mask or None."""
+        a = self.modules[0]
+        rows = a._all if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
+        k = rows.shape[0]
+        bad = a._bad[:k]
+        out = base_u if worlds is None else np.empty((k, 4))
+        # both modules' ground ticks (ModuleFlightSoftware.tick_arrays with body_view = meas, armed, yaw 0,
+        # placeholders) and the mean last command, in one compiled call
+        err = FW.quad_ground_ticks(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, self._no_att,
+                                   np.ascontiguousarray(ref), bad, *self._fw, out)
+        if err >= 0:  # pragma: no cover - only non-finite references get here (the env's are finite)
+            raise ValueError(f"non-finite reference in row {err % k}")
+        if worlds is not None:
+            base_u[worlds] = out
+        return None if err == -1 else bad
+
+    def step(self, rig, du: np.ndarray) -> None:
+        """One control period of ``rig`` with both boards' attitude loops compiled on board and
+        the residual ``du`` (N, 4) held."""
+        for m in self.modules:
+            m._f[:, FW.F_RES:FW.F_RES + 4] = du
+        rig.step_compiled(FW.firmware_period, *self._fw, *self._boards)  # ModuleFlightSoftware.step_boards, prepared

@@ -196,7 +196,7 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
     rest_z = _rest_height(rig.params)
     buf = {k: [] for k in ("position", "velocity", "reference", "xi", "xi_d", "xi_filtered", "xi_tilde",
                            "torque_active", "yaw_rate", "mode", "armed", "thrust")}
-    bi = stack.modules[0].bicopter
+    bi = stack.modules[0]  # the (first) module's flight software: its bicopter law's state
     landed = np.zeros(n, dtype=bool)
     tilt_err = [] if rig.attitude_source == "onboard" else None
     for k in range(steps):

@@ -115,7 +115,7 @@ class BaselinePolicy:
         if split and sw.mode[0] == BICOPTER:
             T, tau = float(sw.T[0]), sw.tau[0]
         else:
-            Tq, M = sw.quad.thrust_torque(gyro @ sw.rot.T)
+            Tq, M = sw.quad_thrust_torque(gyro @ sw.rot.T)
             Tq, M = float(Tq[0]), M[0]
             if split:  # a released module: its own share, and only the torque about its own arm normal
                 T = Tq * sw._thrust_scale

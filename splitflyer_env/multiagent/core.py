@@ -21,9 +21,10 @@ import numpy as np
 
 from .._args import Arg, table
 from .._snapshot import capture, restore
+from ..controllers import firmware as FW
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import allocation_matrix
-from ..controllers.stack import ModuleFlightSoftware
+from ..controllers.stack import ModuleFlightSoftware, _default_map
 from ..envs import episode
 from ..envs._rng import PerWorldNormal
 from ..envs.config import (
@@ -280,7 +281,8 @@ class MultiAgentTaskCore:
     """
 
     # attributes that only depend on the config (rebuilt from it, not copied by snapshots)
-    _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "mixer", "hover", "goal", "la_steps", "robot_offset")
+    _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "mixer", "hover", "goal", "la_steps", "robot_offset",
+                        "_quad_boards", "_module_sel", "_module_row", "_enable")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -317,6 +319,12 @@ class MultiAgentTaskCore:
         # ---------------------------------------------------------------- baseline (residual)
         self.software = tuple(ModuleFlightSoftware(m, R, quad_params=p, control_hz=cfg.rates.control_hz,
                                                    onboard_hz=cfg.rates.onboard_hz) for m in self.modules)
+        # the compiled on-board period's board maps (see _act_residual); scratch, not state
+        self._quad_boards = _default_map(R, N_MODULES)  # quadcopter board k runs software k on robot r
+        w = np.arange(N_MODULES * R, dtype=np.int64)
+        self._module_sel = (w % N_MODULES).reshape(-1, 1)  # module-rig row 2 r + k runs software k ...
+        self._module_row = (w // N_MODULES).reshape(-1, 1)  # ... on its robot r
+        self._enable = np.ones((N_MODULES * R, 1), dtype=np.uint8)
         self.armed = np.zeros((R, N_MODULES), dtype=bool)
         self.base_cmd = np.zeros((R, N_MODULES, 3 if cfg.action_type == "residual" else 0))
         # ---------------------------------------------------------------- task state
@@ -632,32 +640,13 @@ class MultiAgentTaskCore:
             released_quad = ~docked & (sw.mode != BICOPTER)
             sw.residual[:, 0] = np.where(released_quad, 2.0, 1.0) * self._thrust[:, k]
             sw.residual[:, 1:3] = self._tau[:, k]
-        sws = self.software
-        rot = wl.module_rot
-
-        def quad_law(gyro, psi):
-            out = np.empty((self.R, 4))
-            for k, sw in enumerate(sws):
-                out[:, 2 * k:2 * k + 2] = sw.onboard(gyro[:, k] @ rot[k], psi[:, k])
-            return out
-
-        def module_law(gyro, psi):
-            out = np.empty((self.R, N_MODULES, 2))
-            g = gyro.reshape(self.R, N_MODULES, 3)
-            ps = psi.reshape(self.R, N_MODULES)
-            for k, sw in enumerate(sws):
-                out[:, k] = sw.onboard(g[:, k], ps[:, k])
-            out = np.where(live[..., None], out, 0.0)
-            return out.reshape(-1, 2)
-
-        split_rows = ~docked[:, None] & wl.module_alive
-        bicopter_ready = all(np.all((sw.mode == BICOPTER) & sw.armed | ~split_rows[:, k]) for k, sw in enumerate(sws))
-        if bicopter_ready and not np.any(docked):
-            # every flying module runs the bicopter law: the compiled on-board torque generation, same law
-            T = np.stack([sw.T + sw.residual[:, 0] for sw in sws], axis=1)
-            tau = np.stack([sw.tau + sw.residual[:, 1:3] for sw in sws], axis=1)
-            return wl.step_split_thrust_torque(np.zeros((self.R, N_MODULES, 2)), np.where(live, T, 0.0), tau)
-        return wl.step_onboard(quad_law, module_law)
+        # each module's flight software runs compiled inside the control period with the agent's
+        # residual held: docked, on the quadcopter's board of its slot; split, on its own module body
+        # (module k of robot r is module-rig row 2 r + k); done agents' motors are off
+        fw = tuple(zip(*(sw.firmware for sw in self.software)))
+        self._enable[:] = live.reshape(-1, 1)
+        return wl.step_compiled(FW.firmware_period, (*fw, *self._quad_boards),
+                                (*fw, self._module_sel, self._module_row, self._enable))
 
     def _step_gusts(self) -> None:
         if self.cfg.domain_randomization is None or self.cfg.domain_randomization.gust_std[1] <= 0:
@@ -762,12 +751,14 @@ class MultiAgentTaskCore:
         T_h = np.where(docked, 4 * self.quad_hover_f, 2 * self.module_hover_f)
         scale = np.where(docked, self.tau_scale_docked, self.tau_scale_split)
         for k, sw in enumerate(self.software):
-            view = Measurement(meas.position[rows, k], meas.velocity[rows, k], meas.rotation[rows, k],
-                               meas.xi[rows, k], meas.gyro[rows, k:k + 1], meas.psi[rows, k])
-            armed = arming(self.armed[rows, k], ref[rows, k, 2], meas.position[rows, k, 2], rest)
+            pos = meas.position[rows, k]
+            gyro = meas.gyro[rows, k:k + 1]
+            armed = arming(self.armed[rows, k], ref[rows, k, 2], pos[:, 2], rest)
             self.armed[rows, k] = armed
-            sw.ground_tick(view, meas.gyro[rows, k, 2], ref[rows, k, 0:3], ref[rows, k, 3:6], ref[rows, k, 6:9], 0.0,
-                           armed, worlds=None if robots is None else rows)
+            # ModuleFlightSoftware.ground_tick on this module's view, its arrays already in the kernel's form
+            sw.tick_arrays(rows, pos, meas.velocity[rows, k], meas.rotation[rows, k], meas.xi[rows, k], gyro,
+                           gyro[:, 0, 2].copy(), ref[rows, k], sw._yaw0, np.ascontiguousarray(armed), sw._no_body,
+                           False)
             bic = sw.mode[rows] == BICOPTER
             # split, the quadcopter law's T is scaled to this module (x 2 m_module / m_quad) and
             # its mixer rows fly half of it: the module's own collective is T m_module / m_quad
