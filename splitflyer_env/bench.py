@@ -1,11 +1,12 @@
 """Benchmark: physics world-steps per second and environment steps per second.
 
-    python -m splitflyer_env.bench [--repeats R] [--no-envs] [--quick]
+    python -m splitflyer_env.bench [--repeats R] [--no-envs] [--quick] [--only TEXT]
 
 Each figure is the best of several repeats (``--repeats``) of a timed loop after a warm-up call
 (numba compiles on first use, about 10 s plus the parallel builds; the cache makes later runs
 start fast). Prints the machine. ``--quick``: tiny sizes and one short repeat, to check that the
-benchmark runs (its figures are not meaningful).
+benchmark runs (its figures are not meaningful). ``--only TEXT``: only the env rows whose label
+contains TEXT (e.g. ``--only residual``; the physics rows are skipped then).
 """
 
 from __future__ import annotations
@@ -77,6 +78,8 @@ def main(argv=None) -> None:
     ap.add_argument("--no-envs", action="store_true", help="physics only")
     ap.add_argument("--quick", action="store_true",
                     help="tiny sizes, one short repeat: checks that the benchmark runs (figures not meaningful)")
+    ap.add_argument("--only", default=None, metavar="TEXT",
+                    help="only the env and multi-agent rows whose label contains TEXT (no physics rows)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
@@ -86,14 +89,28 @@ def main(argv=None) -> None:
         repeats, min_time, physics_kw = 1, 0.02, dict(worlds=QUICK_WORLDS)
     else:
         repeats, min_time, physics_kw = args.repeats, 0.3, {}
-    rows = bench_physics(repeats=repeats, min_time=min_time, **physics_kw)
-    # every PhysicsModel effect on (rotor momentum, speed-scaled drag, asymmetric lag, ground effect)
-    rows += bench_physics(repeats=repeats, min_time=min_time, physics=PhysicsModel.full(), label="physics full model",
-                          **physics_kw)
+    rows = []
+    if args.only is None:
+        rows += bench_physics(repeats=repeats, min_time=min_time, **physics_kw)
+        # every PhysicsModel effect on (rotor momentum, speed-scaled drag, asymmetric lag, ground effect)
+        rows += bench_physics(repeats=repeats, min_time=min_time, physics=PhysicsModel.full(),
+                              label="physics full model", **physics_kw)
     if not args.no_envs:
         from .bench_envs import CASES, QUICK_CASES, bench_envs
+        from .multiagent.bench import CASES as MA_CASES
+        from .multiagent.bench import QUICK_CASES as MA_QUICK
+        from .multiagent.bench import bench_multiagent
 
-        rows += bench_envs(repeats=repeats, min_time=min_time, cases=QUICK_CASES if args.quick else CASES)
+        def pick(cases):
+            return tuple(c for c in cases if args.only is None or args.only in c[0])
+
+        rows += bench_envs(repeats=repeats, min_time=min_time, cases=pick(QUICK_CASES if args.quick else CASES))
+        if args.quick:
+            rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_QUICK), num_worlds=8)
+        else:
+            rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_CASES))
+    if not rows:
+        ap.error(f"--only {args.only!r} matches no row")
     width = max(len(label) for label, _ in rows)
     for label, value in rows:
         print(f"{label:<{width}}  {value:>14,.1f}")

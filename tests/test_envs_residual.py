@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 
 import splitflyer_env  # noqa: F401  (registers the ids)
+from splitflyer_env.controllers import firmware as FW
 from splitflyer_env.controllers.bicopter import BicopterController
+from splitflyer_env.controllers.mode import BICOPTER
 from splitflyer_env.controllers.quad import DecentralizedQuadController
+from splitflyer_env.controllers.stack import FlightStack
 from splitflyer_env.rig import FlightRig
 from splitflyer_env.sensors import SensorParams
 from splitflyer_env.trajectories import make_trajectory
@@ -55,6 +58,34 @@ def test_bicopter_residual_zero_is_the_baseline(module, trajectory):
     np.testing.assert_allclose(obs[-3:], expect, rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.parametrize("module", ["cw", "ccw"])
+def test_bicopter_residual_zero_is_the_flight_stack_the_report_flies(module):
+    """Residual 0 is, bit for bit, the FlightStack of the paper's scenarios and report (mode
+    detection latched on the bicopter law, as after the launch platform's spin-up), its on-board
+    part inside the compiled control period; and the numpy reference law agrees to the bit."""
+    env = gym.make("SplitFlyer/Bicopter-v0", module=module, action_type="residual", task="track",
+                   trajectory="circle_loop", sensor_noise=False)
+    env.reset(seed=7)
+    u = env.unwrapped
+    rig = _baseline_rig(env)
+    stack = FlightStack(u.params, 1)
+    stack.modules[0]._i[:, FW.I_MODE] = BICOPTER  # the launch platform's spin was detected before take-off
+    traj = make_trajectory("circle_loop")
+    zero = np.zeros(3, np.float32)
+    for k in range(STEPS):
+        p, v, a = traj(np.array([k * 0.01]))
+        stack.step(rig, p, v, a)
+        env.step(zero)
+        np.testing.assert_array_equal(u.core.sim.state[0], rig.sim.state[0], err_msg=f"step {k}")
+    assert np.all(stack.mode == BICOPTER)
+    assert np.linalg.norm(rig.sim.position[0] - traj(np.array([STEPS * 0.01]))[0][0]) < 0.2  # it tracks
+    # negative control: a non-zero residual changes the flight
+    p, v, a = traj(np.array([STEPS * 0.01]))
+    stack.step(rig, p, v, a)
+    env.step(np.full(3, 0.3, np.float32))
+    assert not np.allclose(u.core.sim.state[0], rig.sim.state[0])
+
+
 def test_bicopter_residual_is_added_at_the_thrust_torque_level():
     env = gym.make("SplitFlyer/Bicopter-v0", action_type="residual", residual_scale=0.5)
     env.reset(seed=0)
@@ -66,25 +97,33 @@ def test_bicopter_residual_is_added_at_the_thrust_torque_level():
 
 
 def test_quadcopter_residual_zero_is_the_decentralised_baseline():
+    """Residual 0 is, bit for bit, the FlightStack the paper's scenarios and report fly (two module
+    softwares, compiled attitude loops on board), and agrees with the numpy reference law
+    (DecentralizedQuadController) to rounding."""
     env = gym.make("SplitFlyer/Quadcopter-v0", action_type="residual", task="track", trajectory="ellipse_loop",
                    sensor_noise=False)
     env.reset(seed=2)
     u = env.unwrapped
     rig = _baseline_rig(env)
+    ref_rig = _baseline_rig(env)
+    stack = FlightStack(u.params, 1)
     ctrl = DecentralizedQuadController(u.params, 1)
     traj = make_trajectory("ellipse_loop")
     zero = np.zeros(4, np.float32)
+    worst = 0.0
     for k in range(STEPS):
-        meas = rig.measure()
         p, v, a = traj(np.array([k * 0.01]))
+        stack.step(rig, p, v, a)
+        meas = ref_rig.measure()
         ctrl.update(meas, p, v, a)
-        rig.step_onboard(ctrl.onboard_law)
+        ref_rig.step_onboard(ctrl.onboard_law)
         env.step(zero)
         np.testing.assert_array_equal(u.core.sim.state[0], rig.sim.state[0], err_msg=f"step {k}")
+        worst = max(worst, float(np.max(np.abs(rig.sim.state[0] - ref_rig.sim.state[0]))))
+    assert worst < 1e-9  # the numpy reference: rounding only (a smooth law does not amplify it)
+    assert np.max(np.abs(rig.sim.position[0] - traj(np.array([STEPS * 0.01]))[0][0])) < 0.1  # it tracks
     # and a non-zero residual changes the flight
-    meas = rig.measure()
     p, v, a = traj(np.array([STEPS * 0.01]))
-    ctrl.update(meas, p, v, a)
-    rig.step_onboard(ctrl.onboard_law)
+    stack.step(rig, p, v, a)
     env.step(np.full(4, 0.5, np.float32))
     assert not np.allclose(u.core.sim.state[0], rig.sim.state[0])

@@ -27,12 +27,9 @@ def _assert_infos_equal(a: dict, b: dict, path="info", rtol=0.0, atol=0.0):
                 np.testing.assert_array_equal(a[k], b[k], err_msg=f"{path}[{k!r}]")
 
 
-def _tolerance(env_id: str, action_type: str) -> dict:
-    """Exact everywhere but the quadcopter residual: its decentralised baseline is numpy code whose
-    batched and single-world matmuls may round 1 ulp apart."""
-    if env_id == "SplitFlyer/Quadcopter-v0" and action_type == "residual":
-        return {"rtol": 1e-6, "atol": 1e-9}
-    return {"rtol": 0.0, "atol": 0.0}
+# every action type, the residual envs included, is exact between the batch and single envs (the
+# residual baselines are compiled per-world laws: the same floats whatever the batch size)
+EXACT = {"rtol": 0.0, "atol": 0.0}
 
 
 def _episode_kwargs(**kw):
@@ -42,8 +39,10 @@ def _episode_kwargs(**kw):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize("dr", [False, True])
-def test_vector_env_equals_sync_vector_of_single_envs(env_id, dr):
+@pytest.mark.parametrize("action_type", ["motor", "residual"])
+def test_vector_env_equals_sync_vector_of_single_envs(env_id, dr, action_type):
     kw = _episode_kwargs(domain_randomization=dr)
+    kw["action_type"] = action_type
     native = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point", **kw)
     sync = gym.make_vec(env_id, num_envs=N, vectorization_mode="sync", **kw)
     assert type(native.unwrapped).__name__.endswith("VectorEnv") and native.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
@@ -98,7 +97,7 @@ def test_same_step_autoreset(env_id, action_type):
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kw)
     assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     np.testing.assert_array_equal(native.reset(seed=5)[0], sync.reset(seed=5)[0])
-    close = _tolerance(env_id, action_type)
+    close = EXACT
     rng = np.random.default_rng(1)
     finals = 0
     for step in range(60):
@@ -130,7 +129,7 @@ def test_disabled_autoreset_with_reset_mask(action_type):
                         vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}, **kw)
     assert native.metadata["autoreset_mode"] == AutoresetMode.DISABLED
     np.testing.assert_array_equal(native.reset(seed=9)[0], sync.reset(seed=9)[0])
-    close = _tolerance("SplitFlyer/Bicopter-v0", action_type)
+    close = EXACT
     rng = np.random.default_rng(2)
     resets = 0
     for step in range(60):

@@ -1,7 +1,7 @@
 """Fault isolation (issue 9, item 2): in a batch, a world that blows up never changes another.
 
 Every action path (the compiled control period for ``motor`` / ``thrust_torque`` of both vehicles,
-the bicopter residual's ground-station baseline, the quadcopter residual's Python on-board loop)
+the bicopter residual's ground-station baseline, the quadcopter residual's compiled on-board loop)
 in every autoreset mode: world ``BAD`` is made to blow up at step ``AT`` -- a huge external torque
 (the state overflows), a NaN written into its state, or an absurd motor time constant (RK4
 diverges through huge finite values) -- and the other worlds' observations, rewards, flags and
@@ -167,7 +167,7 @@ def test_parallel_kernels_isolate_too(path):
 
 
 @pytest.mark.filterwarnings("ignore:.*not within the observation space")  # the NaN world's last obs
-def test_single_env_blow_up_in_the_python_onboard_loop():
+def test_single_env_blow_up_in_the_onboard_loop():
     # the quadcopter residual's on-board loop: the env terminates, does not raise, resets cleanly
     env = gym.make("SplitFlyer/Quadcopter-v0", action_type="residual")
     env.reset(seed=0)

@@ -194,12 +194,14 @@ def test_sequential_experiment_through_env():
     assert airborne_both * 0.01 > 20.0  # paper: both bicopters airborne together for over 20 s
 
 
-@pytest.mark.parametrize("action_type", ["motor", "thrust_torque"])
-def test_batched_equals_single(action_type):
+@pytest.mark.parametrize("action_type, steps", [("motor", 60), ("thrust_torque", 60), ("residual", 60),
+                                                 ("residual", 150)])
+def test_batched_equals_single(action_type, steps):
     """Arena w of the batch == a parallel env seeded s + w, bit for bit, through the split, the
-    time limit and the same-step reset. (Residual actions are left out: the numpy baseline laws
-    round differently at different batch sizes, by 1 ulp, which the bang-bang law amplifies.)"""
-    kw = dict(action_type=action_type, domain_randomization=True, max_episode_steps=60, split_time=0.3)
+    time limit and the same-step reset (residual: the baseline's compiled per-world laws compute
+    the same floats whatever the batch size; the longer episodes go through the released modules'
+    quadcopter law and their switch to the bicopter law)."""
+    kw = dict(action_type=action_type, domain_randomization=True, max_episode_steps=steps, split_time=0.3)
     W = 3
     venv = SplitFlyerMultiAgentVectorEnv(W, **kw)
     obs, _ = venv.reset(seed=10)
@@ -209,9 +211,11 @@ def test_batched_equals_single(action_type):
         for i, a in enumerate(AGENTS):
             np.testing.assert_array_equal(obs[w, i], first[w][a])
     rng = np.random.default_rng(0)
-    for _ in range(70):  # through the time limit and the same-step reset
+    switched = np.zeros((W, 2), dtype=bool)
+    for _ in range(steps + 10):  # through the time limit and the same-step reset
         act = 0.3 * rng.standard_normal((W, 2, venv.core.act_dim))
         obs, rew, term, trunc, info = venv.step(act)
+        switched |= np.stack([sw.mode == 1 for sw in venv.core.software], axis=1)
         for w, e in enumerate(envs):
             o, r, te, tr, _ = e.step({a: act[w, i] for i, a in enumerate(AGENTS) if a in e.agents})
             for i, a in enumerate(AGENTS):
@@ -221,6 +225,8 @@ def test_batched_equals_single(action_type):
                     assert rew[w, i] == np.float32(r[a]) and term[w, i] == te[a] and trunc[w, i] == tr[a]
             if not e.agents:
                 e.reset(seed=None)
+    if action_type == "residual" and steps > 100:
+        assert switched.all()  # every released module reached the bicopter law
 
 
 def test_core_rejects_bad_worlds():

@@ -14,7 +14,11 @@ CASES = (
     ("marl parallel_env thrust_torque 1 arena   env-steps/s", dict(action_type="thrust_torque", split="never"), None),
     ("marl parallel_env residual      1 arena   env-steps/s", dict(action_type="residual", split="never"), None),
     ("marl vector thrust_torque 1024 x 2 agents world-steps/s", dict(action_type="thrust_torque", split="never"), 1024),
+    ("marl vector residual      1024 x 2 agents world-steps/s", dict(action_type="residual", split="never"), 1024),
+    ("marl vector residual midair 1024 x 2 agents world-steps/s", dict(action_type="residual", split="midair"), 1024),
 )
+# python -m splitflyer_env.bench --quick: the residual parallel env and a small residual batch
+QUICK_CASES = (CASES[1], CASES[3])
 
 
 def bench_multiagent(repeats: int = 5, min_time: float = 0.3, cases=CASES, num_worlds=None) -> list[tuple[str, float]]:

@@ -3,7 +3,9 @@
 The committed JSON was computed on the code *before* the envs took a ``physics=`` argument
 (commit 98291ca, main; the ``multiagent_midair`` entries regenerated after the stated fix of the
 released module's residual thrust and its observed baseline, branch ``mameaning``, with the
-single-agent entries checked unchanged); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
+single-agent entries checked unchanged; regenerated again when the baseline was compiled,
+controllers/firmware.py: ``multiagent_midair/reward`` moved by controller rounding, at most 2e-16,
+every other entry bit for bit); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
 default) still reproduce it bit for bit. ``env_kwargs`` let the tests build the same episodes
 with other arguments (e.g. ``physics="full"`` as the negative control).
 Run: ``PYTHONPATH=$PWD python tests/data/make_env_paper_reference.py``.

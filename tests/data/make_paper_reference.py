@@ -3,7 +3,10 @@
 The committed JSON was computed on the code *before* the rotor-effect machinery existed
 (commit a4c7e41); tests/test_rotor_effects.py checks that today's default (paper) model still
 reproduces it bit for bit. The ``sim_kwargs`` of the open-loop runs (added later, default empty)
-let the tests switch effects on for negative controls. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
+let the tests switch effects on for negative controls. The ``quad_flight_*`` entries were
+regenerated when the quadcopter baseline was compiled (controllers/firmware.py): a controller
+rounding change, not physics (at most 1e-14 m in position, 3e-14 rad in xi from the a4c7e41
+values); every other entry is still the a4c7e41 one, bit for bit. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
 """
 
 from __future__ import annotations
