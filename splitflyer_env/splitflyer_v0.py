@@ -68,8 +68,9 @@ hover in every mode. Its meaning follows the mode the agent's module is in:
 * ``"residual"`` (3): added to the built-in per-module baseline
   (:class:`~splitflyer_env.controllers.stack.ModuleFlightSoftware`: mode detection, the
   decentralised quadcopter law with its 200 Hz attitude loop, the bicopter law with torque
-  generation) at the same level (T, tau), scaled by ``residual_scale`` x the thrust_torque ranges;
-  action 0 is exactly the baseline. The baseline's own command is in the observation (last 3
+  generation; compiled, its on-board part inside the control period) at the same level
+  (T, tau), scaled by ``residual_scale`` x the thrust_torque ranges; action 0 is exactly the
+  baseline. The baseline's own command is in the observation (last 3
   entries, thrust_torque units of the agent's mode; -1, 0, 0 until its first tick after a reset).
   A released module flies the quadcopter law until its spin is detected: its residual torque
   channels then add to that law's body torque (quad frame, split scale l f_max / 4), its thrust

@@ -5,7 +5,8 @@
 * :mod:`.quad` -- Mellinger-style quadcopter law, decentralised over the two modules, and the
   mixer;
 * :mod:`.mode` -- flight-mode detection from the take-off yaw rate;
-* :mod:`.stack` -- the modules' flight software (mode detection + both laws) on a rig.
+* :mod:`.stack` -- the modules' flight software (mode detection + both laws) on a rig, running
+  the laws compiled per world (:mod:`.firmware`; the numpy classes above are their reference).
 
 Names are imported lazily. The on-board torque generation lives in the board layer
 (:mod:`splitflyer_env.torque_generation`); it is re-exported here.

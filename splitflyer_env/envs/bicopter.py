@@ -40,9 +40,11 @@ class BicopterEnv(SplitFlyerEnv):
     | 2   | horizontal torque command, y_w component    | a * l * max_thrust / 4               | N m  |
 
     ``action_type="residual"`` (act_dim 3): the same three channels added to the built-in
-    baseline controller's command (:class:`~splitflyer_env.controllers.bicopter.BicopterController`,
-    nominal parameters), scaled by ``residual_scale`` times the thrust_torque ranges; action 0 is
-    exactly the baseline.
+    baseline controller's command (the module's flight software
+    :class:`~splitflyer_env.controllers.stack.ModuleFlightSoftware` that the paper's scenarios and
+    report fly, bicopter law: :class:`~splitflyer_env.controllers.bicopter.BicopterController`
+    compiled, same floats; nominal parameters), scaled by ``residual_scale`` times the
+    thrust_torque ranges; action 0 is exactly the baseline.
 
     ## Observation Space
 
@@ -184,7 +186,9 @@ class BicopterEnv(SplitFlyerEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. The residual baseline now runs compiled (per-world laws,
+      ``controllers/firmware.py``, no Python per tick); its floats are those of the numpy law
+      before (tested bit for bit), so residual runs are unchanged.
     """
 
     vehicle = "bicopter"

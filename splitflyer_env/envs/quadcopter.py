@@ -55,7 +55,7 @@ class QuadcopterEnv(SplitFlyerEnv):
     | 24-27 | residual only: baseline command in thrust_torque action units | -     |
 
     obs_dim = 24 (28 for residual). The quadcopter baseline's attitude loop runs on board at every
-    200-Hz tick, so its "command" entries are the latest tick's (T, M), the mean of the two
+    200-Hz tick (compiled, inside the control period), so its "command" entries are the latest tick's (T, M), the mean of the two
     modules' laws (all -1 / 0 right after a reset).
 
     ## Rewards, Starting State, Episode End, Arguments, State save / restore
@@ -68,7 +68,11 @@ class QuadcopterEnv(SplitFlyerEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. The residual baseline now runs compiled (per-world laws,
+      ``controllers/firmware.py``; the attitude loop inside the compiled control period):
+      residual trajectories differ from earlier v0 builds by rounding (ulps of the numpy law's
+      matrix products, ~1e-14 relative over a flight), and a batch now equals its single envs bit
+      for bit (before: to ~1e-9).
     """
 
     vehicle = "quadcopter"
