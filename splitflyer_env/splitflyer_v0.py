@@ -68,8 +68,9 @@ hover in every mode. Its meaning follows the mode the agent's module is in:
 * ``"residual"`` (3): added to the built-in per-module baseline
   (:class:`~splitflyer_env.controllers.stack.ModuleFlightSoftware`: mode detection, the
   decentralised quadcopter law with its 200 Hz attitude loop, the bicopter law with torque
-  generation) at the same level (T, tau), scaled by ``residual_scale`` x the thrust_torque ranges;
-  action 0 is exactly the baseline. The baseline's own command is in the observation (last 3
+  generation; compiled, its on-board part inside the control period) at the same level
+  (T, tau), scaled by ``residual_scale`` x the thrust_torque ranges; action 0 is exactly the
+  baseline. The baseline's own command is in the observation (last 3
   entries, thrust_torque units of the agent's mode; -1, 0, 0 until its first tick after a reset).
   A released module flies the quadcopter law until its spin is detected: its residual torque
   channels then add to that law's body torque (quad frame, split scale l f_max / 4), its thrust
@@ -126,7 +127,9 @@ by side along y, ``robot_spacing`` apart), ``params`` (``QuadParams``), ``sensor
 "full" Cheeseman-Bennett), ``physics`` (default ``"paper"``: ``PhysicsModel.paper()``, the
 paper's idealised model; ``"full"``: ``PhysicsModel.full()``, rotor momentum, rotor-speed drag,
 asymmetric motor lag, the Cheeseman-Bennett ground effect and the launch release on that thrust;
-or a ``PhysicsModel``; anything else raises ``ValueError``), ``render_mode`` ("rgb_array" /
+or a ``PhysicsModel``; anything else raises ``ValueError``), ``disturbance`` (default None; "lab":
+the baseline report's calibrated air-flow force, as in the single-agent envs, one process per
+robot felt by its docked body and after the split by both modules), ``render_mode`` ("rgb_array" /
 "human"), ``render_size``.
 
 ## Starting State

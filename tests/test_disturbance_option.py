@@ -130,3 +130,34 @@ def test_same_seed_same_forces_and_copies_continue_exactly():
 def test_bad_disturbance_is_refused_with_its_value(bad, match):
     with pytest.raises(ValueError, match=match):
         gym.make(BI, disturbance=bad)
+
+
+def test_multiagent_env_feels_one_process_per_robot_through_the_split():
+    """Docked: the quadcopter body gets m_quad a; after the mid-air split each module gets m_k a
+    with the same a (one air flow per robot), continuing the same process; seeded."""
+    from splitflyer_env import splitflyer_v0
+
+    def run(seed):
+        env = splitflyer_v0.parallel_env(split="midair", split_time=0.3, action_type="residual", disturbance="lab")
+        obs, _ = env.reset(seed=seed)
+        core = env.unwrapped.core
+        wl = core.world
+        out = []
+        for k in range(60):
+            env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+            a = core.disturbance.a[0].copy()
+            if wl.docked[0]:
+                np.testing.assert_allclose(wl.quad.sim.external_force[0], wl.quad.sim.mass[0] * a, rtol=1e-15)
+            else:
+                for m in range(2):
+                    np.testing.assert_allclose(wl.modules.sim.external_force[m], wl.modules.sim.mass[m] * a, rtol=1e-15)
+            out.append((bool(wl.docked[0]), a))
+        return out
+
+    a, b, c = run(1), run(1), run(2)
+    assert a[0][0] and not a[-1][0]  # docked first, split later
+    assert all(np.array_equal(x[1], y[1]) for x, y in zip(a, b))
+    assert not np.array_equal(a[5][1], c[5][1])
+    acc = np.array([x[1] for x in a])
+    d = math.exp(-DT / LAB_DISTURBANCE.tau)  # one OU step per period, across the split too
+    assert np.all(np.abs(acc[1:] - d * acc[:-1]) < 6 * math.sqrt(1 - d * d) * LAB_DISTURBANCE.accel_std)

@@ -126,7 +126,7 @@ class BaselinePolicy:
             sw.ground_tick(meas, None, zero, zero, a_d)
         core = self.core
         if self.is_quad:
-            T, M = sw.quad.thrust_torque(gyro)
+            T, M = sw.quad_thrust_torque(gyro)
             u = np.concatenate([T[:, None], M], axis=1)
             if self.action_type == "motor":
                 f = u @ core.mixer.T
