@@ -143,7 +143,7 @@ def test_multiagent_env_feels_one_process_per_robot_through_the_split():
         core = env.unwrapped.core
         wl = core.world
         out = []
-        for k in range(60):
+        for _ in range(60):
             env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
             a = core.disturbance.a[0].copy()
             if wl.docked[0]:
