@@ -147,6 +147,26 @@ def test_quick_training_writes_a_loadable_model_that_reproduces(tmp_path):
     assert not np.array_equal(r1["h_rms"], r3["h_rms"])
 
 
+def test_frame_stacked_policy_sees_what_vecframestack_fed_it_in_training(tmp_path):
+    """A frame_stack=3 run: TrainedPolicy rebuilds the stacked observation (oldest first, zeros
+    after a reset) exactly as SB3's VecFrameStack did on the training env; negative control: a
+    policy that was not reset keeps the previous episode's frames."""
+    run = tmp_path / "fs"
+    common.train(tiny("bicopter_residual_ppo", "frame_stack=3"), run, argv=["test"])
+    pol = common.TrainedPolicy(run)
+    assert pol.frame_stack == 3 and pol.obs_rms.mean.shape == (3 * 26,)
+    venv = common.make_env(pol.config, seed=7)  # VecFrameStack around the SB3 adapter
+    stacked = venv.reset()
+    pol.reset()
+    np.testing.assert_array_equal(pol.stacked(stacked[:, -26:]), stacked)  # newest frame last, zeros before
+    for _ in range(5):
+        a = np.zeros((venv.num_envs, 3), np.float32)
+        stacked, *_ = venv.step(a)
+        np.testing.assert_array_equal(pol.stacked(stacked[:, -26:]), stacked)
+    pol.stacked(stacked[:, -26:])  # no reset: the frames carry over
+    assert not np.array_equal(pol.stacked(stacked[:, -26:])[:, :26], np.zeros((venv.num_envs, 26)))
+
+
 def test_resume_continues_the_step_count_and_refuses_another_config(tmp_path):
     run = tmp_path / "run"
     cfg = tiny("bicopter_residual_ppo", "checkpoint_every=128")

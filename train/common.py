@@ -37,25 +37,37 @@ VECNORM = "vecnormalize.pkl"
 
 
 # --------------------------------------------------------------------------- threads
-def set_threads(n: int) -> None:
-    """torch intra-op threads (and OMP's, for libraries started after this)."""
+def set_threads(n: int, numba_threads: int | None = None) -> None:
+    """torch intra-op threads (and OMP's, for libraries started after this) and, if given, the
+    threads of numba's parallel env kernels (at most its pool size, ``NUMBA_NUM_THREADS``)."""
     import torch
 
     os.environ.setdefault("OMP_NUM_THREADS", str(n))
     torch.set_num_threads(int(n))
+    if numba_threads is not None:
+        import numba
+
+        numba.set_num_threads(min(int(numba_threads), numba.config.NUMBA_NUM_THREADS))
 
 
 # --------------------------------------------------------------------------- env
 def make_env(cfg: TrainConfig, seed: int | None = None):
-    """The training VecEnv (native batched env through the SB3 adapter), not yet normalised."""
+    """The training VecEnv (native batched env through the SB3 adapter, frame-stacked if
+    ``frame_stack`` > 1), not yet normalised."""
     seed = cfg.env_seed if seed is None else seed
     if cfg.multiagent:
         from splitflyer_env.multiagent.vector import make_sb3_multiagent_vec_env
 
-        return make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, **cfg.env_kwargs)
-    from splitflyer_env.vec_sb3 import make_sb3_vec_env
+        venv = make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, **cfg.env_kwargs)
+    else:
+        from splitflyer_env.vec_sb3 import make_sb3_vec_env
 
-    return make_sb3_vec_env(cfg.env_id, num_envs=cfg.num_envs, seed=seed, **cfg.env_kwargs)
+        venv = make_sb3_vec_env(cfg.env_id, num_envs=cfg.num_envs, seed=seed, **cfg.env_kwargs)
+    if cfg.frame_stack > 1:
+        from stable_baselines3.common.vec_env import VecFrameStack
+
+        venv = VecFrameStack(venv, n_stack=cfg.frame_stack)
+    return venv
 
 
 def wrap_normalize(cfg: TrainConfig, venv, stats: Path | None = None):
@@ -242,7 +254,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, argv: lis
 
     t_session = time.time()
     run = Path(run_dir).resolve()
-    set_threads(cfg.torch_threads)
+    set_threads(cfg.torch_threads, cfg.numba_threads)
     meta_path = run / "metadata.json"
     if resume:
         check_resume(run, cfg)
@@ -335,14 +347,34 @@ class TrainedPolicy:
                 raise ValueError(f"{str(vn)!r} is corrupt: {err}") from None
             self.obs_rms, self.clip_obs, self.epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
 
+        self.frame_stack = self.config.frame_stack
+        self.reset()
+
+    def reset(self) -> None:
+        """Start new episodes: forget the stacked observations (as VecFrameStack at a reset)."""
+        self._stack = None
+
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
             return obs
         return np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
                        -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    def stacked(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the previous ``frame_stack - 1`` observations before it (zeros before the
+        first step after :meth:`reset`), SB3 VecFrameStack's layout (oldest first)."""
+        if self.frame_stack == 1:
+            return obs
+        if self._stack is None or self._stack.shape[:-1] != obs.shape[:-1]:
+            self._stack = np.zeros((*obs.shape[:-1], obs.shape[-1] * self.frame_stack), dtype=np.float32)
+        d = obs.shape[-1]
+        self._stack[..., :-d] = self._stack[..., d:].copy()
+        self._stack[..., -d:] = obs
+        return self._stack.copy()
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(self.normalize(np.asarray(obs, dtype=np.float32)), deterministic=True)
+        o = self.stacked(np.asarray(obs, dtype=np.float32))
+        action, _ = self.model.predict(self.normalize(o), deterministic=True)
         return action
 
 

@@ -28,7 +28,7 @@ MULTIAGENT_ENV_ID = "splitflyer_v0"
 ENV_IDS = SINGLE_AGENT_ENV_IDS + (MULTIAGENT_ENV_ID,)
 ACTIVATIONS = ("tanh", "relu")
 # fields that may change when a run is resumed (they do not change what is learned)
-RESUMABLE = ("total_timesteps", "progress_bar", "checkpoint_every", "torch_threads", "verbose")
+RESUMABLE = ("total_timesteps", "progress_bar", "checkpoint_every", "torch_threads", "numba_threads", "verbose")
 
 
 @dataclass
@@ -92,6 +92,12 @@ class TrainConfig:
     """parallel worlds of the native vector env (multi-agent: arenas, 2 agents each)"""
     torch_threads: int = 1
     """torch intra-op threads (1: as fast or faster than 2 on 2 cores with the numba env; README, Training)"""
+    frame_stack: int = 1
+    """observations stacked over this many control steps (SB3 VecFrameStack; the policy of a spinning
+    bicopter needs the tilt rate, which one observation holds only in the rotating body frame)"""
+    numba_threads: int = 1
+    """numba threads of the env's parallel kernels (1: numba's and torch's pools fight for 2 cores,
+    20-50x slower end to end with numba's default pool; README, Training; one training run per core)"""
     learning_rate: float = 3e-4
     """Adam learning rate"""
     gamma: float = 0.99
@@ -210,7 +216,7 @@ def validate(cfg: TrainConfig) -> None:
         raise ValueError("the multi-agent env is trained with PPO (python -m train.multiagent)")
     if cfg.activation not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {list(ACTIVATIONS)}, got {cfg.activation!r}")
-    for key in ("total_timesteps", "num_envs", "torch_threads", "checkpoint_every"):
+    for key in ("total_timesteps", "num_envs", "torch_threads", "numba_threads", "frame_stack", "checkpoint_every"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"config key {key!r} must be at least 1, got {getattr(cfg, key)!r}")
     if not all(isinstance(n, int) and n > 0 for n in cfg.net_arch):

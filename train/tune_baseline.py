@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--episodes", type=int, default=32, help="tuning episodes per trial (default 32)")
     ap.add_argument("--seed", type=int, default=0, help="sampler seed")
     ap.add_argument("--out", help="output dir (default train/models/<vehicle>_tuned_baseline)")
+    ap.add_argument("--numba-threads", type=int, default=1,
+                    help="threads of the env's parallel kernels (default 1: one process per core, README Training)")
     args = ap.parse_args(argv)
     try:
         cfg = load(args.config, args.overrides)
@@ -150,6 +152,9 @@ def main(argv: list[str] | None = None) -> Path:
         if (out / "gains.json").exists():
             raise ValueError(f"{str(out / 'gains.json')!r} exists; remove it or pass another --out (nothing overwritten)")
         budget = cfg.total_timesteps if args.budget_steps is None else args.budget_steps
+        import numba
+
+        numba.set_num_threads(min(args.numba_threads, numba.config.NUMBA_NUM_THREADS))
         res = tune(cfg.env_id, cfg.env_kwargs, budget, args.episodes, args.seed)
     except ValueError as err:
         ap.exit(2, f"error: {err}\n")

@@ -107,6 +107,9 @@ def rollout(env_id: str, env_kwargs: dict, policies: Sequence[Policy | None], ep
     terminated = np.zeros(N, dtype=bool)
     trace = {"position": [], "reference": [], "alive": []} if record is not None else None
     actions = np.zeros((N, act_dim), dtype=np.float32)
+    for pol in policies:  # stateful policies (e.g. frame-stacked) start their episodes here
+        if hasattr(pol, "reset"):
+            pol.reset()
     while alive.any():
         for k, pol in enumerate(policies):
             sl = slice(k * E, (k + 1) * E)
