@@ -161,7 +161,7 @@ def _set_rates_from_momentum(x, kx, ky, kz, wp, wr):
     x[12] = wp[J + 6] * kx + wp[J + 7] * ky + wp[J + 8] * kz
 
 
-@_jit
+@_jit_inline
 def rotor_wrench(x, wp, gp, ext, R, out):
     """Total propeller force and torque in the body frame: out[0:3] force, out[3:6] torque.
 
@@ -232,7 +232,7 @@ def rotor_wrench(x, wp, gp, ext, R, out):
         out[5] += lx * fy - ly * fx + delta * c * f
 
 
-@_jit
+@_jit_inline
 def world_deriv(x, u, wp, gp, feet, ext, R, wrench, out):
     """Time derivative of one world's state (layout in the module docstring).
 
@@ -426,18 +426,27 @@ def step_world(w, xw, uw, n_steps, wp, gp, feet, ext, plat, diag, status):
     impact = 0.0
     wpw = wp[w]
     extw = ext[w]
-    k = np.empty((5, ns))
-    R = np.empty((3, 3))
-    wrench = np.empty(6 + ns - STATE_DIM)  # force, torque, then the stage's rotor speeds
+    nr = ns - STATE_DIM
+    n_feet = feet.shape[0]
+    # one scratch allocation per call (an allocation costs about as much as an RK4 stage):
+    # 4 stage derivatives and the stage state, R, the wrench (force, torque, then the stage's
+    # rotor speeds) and the downward foot speeds at the start of the step
+    o_r = 5 * ns
+    o_wrench = o_r + 9
+    o_feet = o_wrench + 6 + nr
+    scratch = np.empty(o_feet + n_feet)
+    k = scratch[:o_r].reshape((5, ns))
+    R = scratch[o_r:o_wrench].reshape((3, 3))
+    wrench = scratch[o_wrench:o_feet]
+    v_feet = scratch[o_feet:]
     wr = wrench[6:]
     k1, k2, k3, k4, tmp = k[0], k[1], k[2], k[3], k[4]
     rotors = gp[GP_ROTOR_INERTIA] > 0.0  # integrate K = I Omega + h_r instead of Omega (module docstring)
     speeds = rotors or gp[GP_ROTOR_DRAG] > 0.0  # wr holds the rotor speeds of the stage state
     have_wr = False  # wr is that of xw (a pure function of its thrusts, so reusing it changes nothing)
     kx = ky = kz = 0.0
+    h_stage = (0.5 * dt, 0.5 * dt, dt)
     I = WP_I
-    nr = ns - STATE_DIM
-    v_feet = np.empty(feet.shape[0])  # downward foot speeds at the start of the step
     for _ in range(n_steps):
         if plat[w, PL_ON] > 0.0:
             _platform_substep(xw, uw, wpw, gp, plat[w])
@@ -465,28 +474,21 @@ def step_world(w, xw, uw, n_steps, wp, gp, feet, ext, plat, diag, status):
             kx = wpw[I] * xw[10] + wpw[I + 1] * xw[11] + wpw[I + 2] * xw[12]
             ky = wpw[I + 3] * xw[10] + wpw[I + 4] * xw[11] + wpw[I + 5] * xw[12]
             kz = wpw[I + 6] * xw[10] + wpw[I + 7] * xw[11] + wpw[I + 8] * xw[12] + rotor_momentum(wpw, nr, wr)
-        world_deriv(xw, uw, wpw, gp, feet, extw, R, wrench, k1)
-        for j in range(ns):
-            tmp[j] = xw[j] + 0.5 * dt * k1[j]
-        if speeds:
-            rotor_speeds(tmp, wpw, gp, wr)
-        if rotors:
-            _set_rates_from_momentum(tmp, kx + 0.5 * dt * k1[10], ky + 0.5 * dt * k1[11], kz + 0.5 * dt * k1[12], wpw, wr)
-        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k2)
-        for j in range(ns):
-            tmp[j] = xw[j] + 0.5 * dt * k2[j]
-        if speeds:
-            rotor_speeds(tmp, wpw, gp, wr)
-        if rotors:
-            _set_rates_from_momentum(tmp, kx + 0.5 * dt * k2[10], ky + 0.5 * dt * k2[11], kz + 0.5 * dt * k2[12], wpw, wr)
-        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k3)
-        for j in range(ns):
-            tmp[j] = xw[j] + dt * k3[j]
-        if speeds:
-            rotor_speeds(tmp, wpw, gp, wr)
-        if rotors:
-            _set_rates_from_momentum(tmp, kx + dt * k3[10], ky + dt * k3[11], kz + dt * k3[12], wpw, wr)
-        world_deriv(tmp, uw, wpw, gp, feet, extw, R, wrench, k4)
+        # the four RK4 stages through one call site of world_deriv (inlined once); stage s > 0
+        # evaluates at xw + h[s-1] k_s, h = (dt/2, dt/2, dt), exactly as written out per stage
+        src = xw
+        for s in range(4):
+            if s > 0:
+                hs = h_stage[s - 1]
+                kp = k[s - 1]
+                for j in range(ns):
+                    tmp[j] = xw[j] + hs * kp[j]
+                if speeds:
+                    rotor_speeds(tmp, wpw, gp, wr)
+                if rotors:
+                    _set_rates_from_momentum(tmp, kx + hs * kp[10], ky + hs * kp[11], kz + hs * kp[12], wpw, wr)
+                src = tmp
+            world_deriv(src, uw, wpw, gp, feet, extw, R, wrench, k[s])
         finite = True
         for j in range(ns):
             tmp[j] = xw[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
