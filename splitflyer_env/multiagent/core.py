@@ -589,7 +589,7 @@ class MultiAgentTaskCore:
     @property
     def time(self) -> np.ndarray:
         """(R,) task time since reset, s."""
-        return np.repeat(self.step_count, self.K) * self.dt
+        return (np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count) * self.dt
 
     def act(self, actions: np.ndarray) -> None:
         """Apply ``actions`` (R, 2, act_dim) (clipped to [-1, 1]) for one control period.
@@ -606,7 +606,7 @@ class MultiAgentTaskCore:
             due = wl.docked & (t >= self.split_at - 1e-9)
             if self.req_channel >= 0:
                 due |= wl.docked & np.all((actions[:, :, self.req_channel] > 0.0) | ~live, axis=1) & live.any(axis=1)
-            if np.any(due):
+            if due.any():
                 self._split(np.flatnonzero(due))
         if cfg.split == "ground":
             self._place_on_platforms()
@@ -718,7 +718,7 @@ class MultiAgentTaskCore:
         self.done |= self.terminated | self.truncated
         # a module that ended after the split leaves the simulation (its partner flies on)
         gone = self.terminated & ~wl.docked[:, None] & wl.module_alive
-        if np.any(gone):
+        if gone.any():
             r, k = np.nonzero(gone)
             wl.remove_modules(r, k)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
 
 import gymnasium
 import numpy as np
@@ -16,6 +17,7 @@ from .core import TERM_FLAGS, TERM_FLOATS, MultiAgentTaskCore, agent_names, make
 RENDER_MODES = ["human", "rgb_array"]
 _INFO_KEYS = tuple(k for k, _ in TERM_FLOATS)
 _FLAG_KEYS = tuple(k for k, _ in TERM_FLAGS)
+_FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def config_arg_names() -> list[str]:
@@ -130,24 +132,30 @@ class SplitFlyerParallelEnv(ParallelEnv):
     def _actions(self, actions) -> np.ndarray:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agent(s) {missing}; every live agent in env.agents needs one")
-        extra = [a for a in actions if a not in self.agents]
-        if extra:
+        agents = self.agents
+        if len(actions) != len(agents) or any(a not in actions for a in agents):
+            missing = [a for a in agents if a not in actions]
+            if missing:
+                raise ValueError(f"actions missing for agent(s) {missing}; every live agent in env.agents needs one")
+            extra = [a for a in actions if a not in agents]
             unknown = [a for a in extra if a not in self._slot]
             if unknown:
                 raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
             raise ValueError(f"action given for agent(s) {extra} that are done (not in env.agents)")
         core = self._core
-        u = np.zeros((core.R, 2, core.act_dim))
+        act_dim = core.act_dim
+        u = np.zeros((core.R, 2, act_dim))
+        slot = self._slot
         for a, v in actions.items():
-            arr = np.asarray(v, dtype=np.float64)
-            if arr.shape != (core.act_dim,):
-                raise ValueError(f"action of agent {a!r} must have shape ({core.act_dim},), got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"action of agent {a!r} must be finite, got {arr.tolist()}")
-            u[self._slot[a]] = arr
+            # float32 / float64 arrays are cast exactly by the assignment (as np.asarray(v, float64) would)
+            arr = v if type(v) is np.ndarray and v.dtype in _FLOAT_DTYPES else np.asarray(v, dtype=np.float64)
+            if arr.shape != (act_dim,):
+                raise ValueError(f"action of agent {a!r} must have shape ({act_dim},), got {arr.shape}")
+            r, k = slot[a]
+            row = u[r, k]
+            row[:] = arr
+            if not all(map(math.isfinite, row.tolist())):
+                raise ValueError(f"action of agent {a!r} must be finite, got {np.asarray(v, dtype=np.float64).tolist()}")
         return u
 
     def step(self, actions):
@@ -162,14 +170,26 @@ class SplitFlyerParallelEnv(ParallelEnv):
         rewards = core.reward.reshape(2 * R).tolist()
         terms = core.terminated.reshape(2 * R).tolist()
         truncs = core.truncated.reshape(2 * R).tolist()
+        rows = core._terms.reshape(2 * R, -1).tolist()
+        obs_rows = core.obs.reshape(2 * R, -1)
+        # per robot: its mode and its arena's task time (as _info computes them)
+        docked = core.world.docked.tolist()
+        steps = core.step_count.tolist()
+        K, dt = core.K, core.dt
         for a in self.agents:
-            s = self._slot[a]
-            i = 2 * s[0] + s[1]
-            obs[a] = core.obs[s].copy()
+            r, k = self._slot[a]
+            i = 2 * r + k
+            obs[a] = obs_rows[i].copy()
             rew[a] = rewards[i]
             term[a] = terms[i]
             trunc[a] = truncs[i]
-            infos[a] = self._info(a, step=True)
+            row = rows[i]
+            info = {"mode": "docked" if docked[r] else "split", "time": float(steps[r // K] * dt)}
+            for key, j in TERM_FLOATS:
+                info[key] = row[j]
+            for key, j in TERM_FLAGS:
+                info[key] = row[j] > 0.0
+            infos[a] = info
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         if self.render_mode == "human":
             self.render()
