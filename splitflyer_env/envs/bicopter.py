@@ -126,7 +126,9 @@ class BicopterEnv(SplitFlyerEnv):
     |                     |                  | landing), endless "circle_loop" ..., "random" (training)      |
     | trajectory_kwargs   | {}               | passed to ``make_trajectory``                                 |
     | hover_position      | (0, 0, 1)        | m, the hover task's set point                                 |
-    | start               | see above        | "hover" (phased flights: "launch_platform")                   |
+    | start               | see above        | "hover" (phased flights: "launch_platform"); a tuple of kinds,|
+    |                     |                  | e.g. ("hover", "launch_platform"): each episode draws one,    |
+    |                     |                  | uniformly, from its own seed (reset option start overrides)   |
     | action_type         | "thrust_torque"  | "motor", "thrust_torque", "residual"                          |
     | sensor_noise        | True             | True: ``SensorParams()`` (noise, 10 ms mocap latency, gyro    |
     |                     |                  | bias and range); False: perfect sensors; or a SensorParams    |

@@ -208,6 +208,7 @@ class EnvConfig:
     render_size: tuple[int, int]
     physics: PhysicsModel = PhysicsModel()  # the simulator's effects (make_config's physics=; default the paper's)
     disturbance: Disturbance = Disturbance()  # the report's lab air-flow force (make_config's disturbance=; default off)
+    start_mix: tuple[str, ...] = ()  # make_config's start=(kinds...): each episode draws one of them; start is the first
 
     @property
     def is_quad(self) -> bool:
@@ -504,6 +505,17 @@ def make_config(
     if phased and "start_z" not in trajectory_kwargs:
         # take off from / land at the height of the centre of mass standing on the floor
         trajectory_kwargs["start_z"] = rest_z
+    start_mix: tuple[str, ...] = ()
+    if isinstance(start, (tuple, list)):
+        # a mixture: each episode draws its start kind uniformly from these
+        if not start or len(set(start)) != len(start):
+            raise ValueError(f"start as a sequence must list distinct start kinds of {list(STARTS)}, got {start!r}")
+        for s in start:
+            if s is None:
+                raise ValueError(f"start as a sequence must list start kinds of {list(STARTS)}, got {start!r}")
+            A["start"].parse(s)
+        start_mix = tuple(start) if len(start) > 1 else ()
+        start = start[0]
     A["start"].parse(start)
     if start is None:
         start = "launch_platform" if phased else "hover"
@@ -532,7 +544,8 @@ def make_config(
     la_steps = parse_lookahead(lookahead, rates.control_hz)
     arena = parse_arena(arena)
     max_tilt = A["max_tilt"].parse(max_tilt)
-    check_max_tilt(start, max_tilt, "max_tilt")
+    for s in start_mix or (start,):
+        check_max_tilt(s, max_tilt, "max_tilt")
     width, height = parse_render_size(render_size)
     # ---- the physics this config builds is integrable, every randomised world included
     physics = PhysicsModel.parse(physics)
@@ -549,10 +562,11 @@ def make_config(
     _check_reference_in_arena(trajectory, trajectory_kwargs, traj, steps + max(la_steps, default=0) + 1,
                               1.0 / rates.control_hz, arena)
     p0s = _reference_starts(trajectory, traj)
-    lo, hi = _start_box(start, p0s[0], rest_z)
-    lo2, hi2 = _start_box(start, p0s[1], rest_z)
-    check_in_arena(f"the {start!r} start (drawn around the reference start)", np.minimum(lo, lo2), np.maximum(hi, hi2),
-                   arena)
+    for s in start_mix or (start,):
+        lo, hi = _start_box(s, p0s[0], rest_z)
+        lo2, hi2 = _start_box(s, p0s[1], rest_z)
+        check_in_arena(f"the {s!r} start (drawn around the reference start)", np.minimum(lo, lo2), np.maximum(hi, hi2),
+                       arena)
     return EnvConfig(
         vehicle=vehicle,
         params=params,
@@ -576,6 +590,7 @@ def make_config(
         render_size=(width, height),
         physics=physics,
         disturbance=Disturbance.parse(disturbance),
+        start_mix=start_mix,
     )
 
 

@@ -298,6 +298,16 @@ class FlightTaskCore:
             return
         options = check_options_type(options)
         check_known("reset options", options, RESET_OPTIONS)
+        mix = self.cfg.start_mix
+        if mix and "start" not in options:
+            # a start mixture: each world draws its start kind (from its own rng, first), then the
+            # worlds of each kind start as that kind
+            kinds = np.array([int(rng.integers(len(mix))) for rng in rngs])
+            rngs = list(rngs)
+            for c in np.unique(kinds):
+                sel = np.flatnonzero(kinds == c)
+                self.reset_worlds(idx[sel], [rngs[j] for j in sel], {**(options or {}), "start": mix[c]})
+            return
         start = RESET_ARGS["start"].parse(options.get("start", self.cfg.start))
         if start != self.cfg.start:
             # the drawn start of another start kind must fit the arena too (checked for cfg.start by the config)
