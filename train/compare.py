@@ -318,6 +318,37 @@ def _fmt(v: float, lo: float, hi: float, rate: bool) -> str:
     return f"{v:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
+TARGET_CUT = 0.30  # issue 10: residual PPO cuts the calibrated baseline's h-RMS by >= 30 % (IQM, intervals apart)
+
+
+def target_lines(vehicle: str, rows: list[Row], results: dict, reps: int) -> list[str]:
+    """The targets, checked from the numbers: on the headline and every held-out condition, residual
+    PPO against the calibrated baseline (h-RMS IQM cut >= 30 % with the 95 % intervals apart, success
+    rate no lower) and against the best-tuned baseline (h-RMS IQM no worse)."""
+    names = {r.name for r in rows}
+    if not {"residual PPO", "calibrated baseline", "best-tuned baseline"} <= names:
+        return []
+    lines = ["Targets (computed by this command from the tables below):", "",
+             "| condition | h-RMS IQM: calibrated -> residual PPO | cut | intervals apart | success: calibrated / "
+             "residual PPO | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
+             "|---|---|---|---|---|---|---|"]
+    for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
+        if cond != HEADLINE[vehicle] and not held_out:
+            continue
+        b = intervals(results[cond]["calibrated baseline"], reps)
+        r = intervals(results[cond]["residual PPO"], reps)
+        t = intervals(results[cond]["best-tuned baseline"], reps)
+        cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
+        apart = r["h_rms"][2] < b["h_rms"][1]
+        ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
+        tag = " (held out)" if held_out else " (headline)"
+        lines.append(f"| {cond}{tag} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.0f} % | "
+                     f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % | "
+                     f"{'met' if ok else '**not met**'} | {'yes' if r['h_rms'][0] <= t['h_rms'][0] else '**no**'} "
+                     f"({t['h_rms'][0]:.3f} m) |")
+    return lines + [""]
+
+
 def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out: Path, csv_rows: list) -> str:
     lines = [f"## {vehicle.capitalize()} (`{ENV_IDS[vehicle]}`)", ""]
     lines += ["| row | seeds | training env-steps / seed | training wall-clock / seed | note |", "|---|---|---|---|---|"]
@@ -327,6 +358,7 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
         wall = f"{np.nanmean(row.train_wall):.0f} s" if row.train_wall else "0 s"
         lines.append(f"| {row.name} | {seeds} | {steps} | {wall} | {row.note or row.config} |")
     lines.append("")
+    lines += target_lines(vehicle, rows, results, reps)
     base = "calibrated baseline"
     header = ("| condition | row | " + " | ".join(COLUMN_TITLES[c] for c in COLUMNS)
               + " | P(h-RMS < calibrated) |")
