@@ -81,6 +81,7 @@ CONDITIONS = {
     },
 }
 HEADLINE = {"bicopter": "paper circle, DR", "quadcopter": "paper ellipse, DR"}
+HEADLINE_VEHICLE = "bicopter"  # its residual PPO row gets --headline-seeds (10) training seeds, the others --seeds (5)
 ENV_IDS = {"bicopter": "SplitFlyer/Bicopter-v0", "quadcopter": "SplitFlyer/Quadcopter-v0"}
 # condition keys: the learned row's own interface (action type, scales, rates) comes from its training config
 CONDITION_KEYS = ("task", "trajectory", "trajectory_kwargs", "domain_randomization", "start", "episode_length",
@@ -141,7 +142,7 @@ def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> l
             row.note = (f"Optuna, {data['trials']} trials, {data['env_steps']} env-steps; objective "
                         f"{data['calibrated_value']:.4f} -> {data['best_value']:.4f} on its tuning episodes")
         else:
-            n = headline_seeds if name == "residual PPO" else seeds
+            n = headline_seeds if (name == "residual PPO" and vehicle == HEADLINE_VEHICLE) else seeds
             for d in _seed_dirs(models, config, n):
                 pol = TrainedPolicy(d)
                 row.policies.append(pol)
@@ -488,7 +489,7 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--vehicles", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per condition (default 20)")
     ap.add_argument("--seeds", type=int, default=5, help="training seeds per learned row (default 5)")
-    ap.add_argument("--headline-seeds", type=int, default=10, help="training seeds of residual PPO (default 10)")
+    ap.add_argument("--headline-seeds", type=int, default=10, help="training seeds of bicopter residual PPO (default 10)")
     ap.add_argument("--multiagent-episodes", type=int, default=100, help="mid-air arenas (default 100)")
     ap.add_argument("--reps", type=int, default=2000, help="bootstrap replications (default 2000)")
     ap.add_argument("--quick", action="store_true", help="tiny trained-on-the-spot models; checks the pipeline")
