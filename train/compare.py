@@ -453,6 +453,16 @@ def write_report(out: Path, sections: list[str], args_line: str, spec: dict, qui
         "Every condition flies the paper report's conditions (`physics=\"report\"`: the paper's model with the "
         "Crazyflie ground-effect fit; `disturbance=\"lab\"`: the report's calibrated air-flow force, 0.15 m/s^2, "
         "1 s; the default sensors), as the training configs do; the conditions below add to them.", "",
+        "How the recipes were chosen (not on the evaluation seeds' numbers alone, and stated so): the bicopter "
+        "configs (`frame_stack = 4`, `residual_scale = 1.0`, `gamma = 0.995`, `log_std_init = -1`) come from "
+        "single-seed pilot runs of 2-3 M env-steps: with the old recipe (one observation, residual_scale 0.25, "
+        "gamma 0.99) residual PPO did not improve on the baseline's horizontal error (the bang-bang attitude law "
+        "rejects a residual smaller than its own torque, and one observation of a spinning body holds its tilt "
+        "rate only in the rotating body frame). The pilots were judged on the training conditions and on the "
+        "evaluation conditions, so the learned rows' conditions are not strictly unseen by the recipe choice; "
+        "the held-out conditions were never trained on. A first sweep of the quadcopter's residual PPO row on the "
+        "old recipe was discarded for the bicopter's recipe; its runs are not in this report. Every other row "
+        "is its first sweep.", "",
     ]
     path = out / "README.md"
     path.write_text("\n".join(head + sections) + "\n")
