@@ -9,6 +9,6 @@ python -m train.sweep --configs train/configs/quadcopter_residual_ppo.toml train
 python -m train.sweep --configs train/configs/bicopter_residual_ppo.toml --seeds 0-9 --set progress_bar=false
 python -m train.sweep --configs train/configs/bicopter_residual_sac.toml train/configs/bicopter_scratch_ppo.toml \
     --seeds 0-4 --set progress_bar=false
-python -m train.tune_baseline --config train/configs/bicopter_residual_ppo.toml
-python -m train.tune_baseline --config train/configs/quadcopter_residual_ppo.toml
+[ -f train/models/bicopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/bicopter_residual_ppo.toml
+[ -f train/models/quadcopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/quadcopter_residual_ppo.toml
 python -m train.compare
