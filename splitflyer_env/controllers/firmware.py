@@ -171,6 +171,26 @@ def _clip(x, lo, hi):
 
 
 @_jit
+def _position_pid(f, i_int, c, i_kp, i_kd, i_ki, dt, lim, m, p, v, p_d, v_d, a_d):
+    """The position PID of both laws, one world: per axis the integrator f[i_int + i] (clipped to
+    +-lim) and m (a_d - kd (v - v_d) - kp e - ki integ), e = p - p_d; gains at c[i_kp / i_kd / i_ki + i].
+    Returns the three force components (without gravity), N."""
+    out0 = out1 = out2 = 0.0
+    for i in range(3):
+        e = p[i] - p_d[i]
+        integ = _clip(f[i_int + i] + e * dt, -lim, lim)
+        f[i_int + i] = integ
+        val = m * (a_d[i] - c[i_kd + i] * (v[i] - v_d[i]) - c[i_kp + i] * e - c[i_ki + i] * integ)
+        if i == 0:
+            out0 = val
+        elif i == 1:
+            out1 = val
+        else:
+            out2 = val
+    return out0, out1, out2
+
+
+@_jit
 def bicopter_law(f, b, c, p, v, xi, p_d, v_d, a_d):
     """The paper's ground-station bicopter law, one world (numpy reference:
     :meth:`BicopterController.__call__`, same operations in the same order).
@@ -182,18 +202,7 @@ def bicopter_law(f, b, c, p, v, xi, p_d, v_d, a_d):
     dt = c[C_B_DT]
     lim = c[C_B_INTLIM]
     m = c[C_B_MASS]
-    fx = fy = fz = 0.0
-    for i in range(3):
-        e = p[i] - p_d[i]
-        integ = _clip(f[F_BI_INT + i] + e * dt, -lim, lim)
-        f[F_BI_INT + i] = integ
-        acc = a_d[i] - c[C_B_KD + i] * (v[i] - v_d[i]) - c[C_B_KP + i] * e - c[C_B_KI + i] * integ
-        if i == 0:
-            fx = m * acc
-        elif i == 1:
-            fy = m * acc
-        else:
-            fz = m * acc
+    fx, fy, fz = _position_pid(f, F_BI_INT, c, C_B_KP, C_B_KD, C_B_KI, dt, lim, m, p, v, p_d, v_d, a_d)
     fz += m * c[C_B_G]
     thrust = _clip(fz, c[C_B_TMIN], c[C_B_TMAX])
     xd0 = -fy / thrust
@@ -249,18 +258,7 @@ def quad_ground_law(f, c, p, v, Rq, p_d, v_d, a_d, yaw_d):
     dt = c[C_Q_DT]
     lim = c[C_Q_INTLIM]
     m = c[C_Q_MASS]
-    F0 = F1 = F2 = 0.0
-    for i in range(3):
-        e = p[i] - p_d[i]
-        integ = _clip(f[F_Q_INT + i] + e * dt, -lim, lim)
-        f[F_Q_INT + i] = integ
-        val = m * (a_d[i] - c[C_Q_KD + i] * (v[i] - v_d[i]) - c[C_Q_KP + i] * e - c[C_Q_KI + i] * integ)
-        if i == 0:
-            F0 = val
-        elif i == 1:
-            F1 = val
-        else:
-            F2 = val
+    F0, F1, F2 = _position_pid(f, F_Q_INT, c, C_Q_KP, C_Q_KD, C_Q_KI, dt, lim, m, p, v, p_d, v_d, a_d)
     F2 += m * c[C_Q_G]
     F2 = _clip(F2, c[C_Q_TMIN], c[C_Q_TMAX])
     h = math.sqrt(F0 * F0 + F1 * F1)
