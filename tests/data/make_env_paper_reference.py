@@ -21,6 +21,9 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 
+# the same exact (hex-float) JSON encoding as the physics reference beside this file
+from make_paper_reference import from_json, to_json  # noqa: F401  (from_json: used by the tests)
+
 import splitflyer_env  # noqa: F401  (registers the ids)
 from splitflyer_env import splitflyer_v0
 
@@ -73,14 +76,6 @@ def compute(**env_kwargs) -> dict[str, np.ndarray]:
     ):
         out.update({f"{name}/{k}": v for k, v in res.items()})
     return out
-
-
-def to_json(data: dict[str, np.ndarray]) -> dict:
-    return {k: {"shape": list(v.shape), "hex": [float(x).hex() for x in np.asarray(v, float).ravel()]} for k, v in data.items()}
-
-
-def from_json(blob: dict) -> dict[str, np.ndarray]:
-    return {k: np.array([float.fromhex(h) for h in v["hex"]]).reshape(v["shape"]) for k, v in blob.items()}
 
 
 if __name__ == "__main__":
