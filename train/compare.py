@@ -322,10 +322,11 @@ def _fmt(v: float, lo: float, hi: float, rate: bool) -> str:
 TARGET_CUT = 0.30  # issue 10: residual PPO cuts the calibrated baseline's h-RMS by >= 30 % (IQM, intervals apart)
 
 
-def target_lines(vehicle: str, rows: list[Row], results: dict, reps: int) -> list[str]:
+def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
     """The targets, checked from the numbers: on the headline and every held-out condition, residual
     PPO against the calibrated baseline (h-RMS IQM cut >= 30 % with the 95 % intervals apart, success
-    rate no lower) and against the best-tuned baseline (h-RMS IQM no worse)."""
+    rate no lower) and against the best-tuned baseline (h-RMS IQM no worse). ``est``: the
+    :func:`intervals` of every (condition, row)."""
     names = {r.name for r in rows}
     if not {"residual PPO", "calibrated baseline", "best-tuned baseline"} <= names:
         return []
@@ -336,9 +337,7 @@ def target_lines(vehicle: str, rows: list[Row], results: dict, reps: int) -> lis
     for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
         if cond != HEADLINE[vehicle] and not held_out:
             continue
-        b = intervals(results[cond]["calibrated baseline"], reps)
-        r = intervals(results[cond]["residual PPO"], reps)
-        t = intervals(results[cond]["best-tuned baseline"], reps)
+        b, r, t = (est[cond][name] for name in ("calibrated baseline", "residual PPO", "best-tuned baseline"))
         cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
         apart = r["h_rms"][2] < b["h_rms"][1]
         ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
@@ -359,7 +358,9 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
         wall = f"{np.nanmean(row.train_wall):.0f} s" if row.train_wall else "0 s"
         lines.append(f"| {row.name} | {seeds} | {steps} | {wall} | {row.note or row.config} |")
     lines.append("")
-    lines += target_lines(vehicle, rows, results, reps)
+    # every row's IQM and interval per condition, once (the targets and the tables read them)
+    est = {cond: {row.name: intervals(results[cond][row.name], reps) for row in rows} for cond in CONDITIONS[vehicle]}
+    lines += target_lines(vehicle, rows, est)
     base = "calibrated baseline"
     header = ("| condition | row | " + " | ".join(COLUMN_TITLES[c] for c in COLUMNS)
               + " | P(h-RMS < calibrated) |")
@@ -368,8 +369,7 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
         lines += [f"### {cond}{tag}", "", what + ".", "", header, "|" + "---|" * (len(COLUMNS) + 3)]
         for row in rows:
             res = results[cond][row.name]
-            est = intervals(res, reps)
-            cells = [_fmt(*est[c], c in RATE_METRICS) for c in COLUMNS]
+            cells = [_fmt(*est[cond][row.name][c], c in RATE_METRICS) for c in COLUMNS]
             if row.name == base:
                 pi = "-"
             else:
