@@ -306,11 +306,12 @@ class FlightTaskCore:
             rngs = list(rngs)
             for c in np.unique(kinds):
                 sel = np.flatnonzero(kinds == c)
-                self.reset_worlds(idx[sel], [rngs[j] for j in sel], {**(options or {}), "start": mix[c]})
+                self.reset_worlds(idx[sel], [rngs[j] for j in sel], {**options, "start": mix[c]})
             return
         start = RESET_ARGS["start"].parse(options.get("start", self.cfg.start))
-        if start != self.cfg.start:
-            # the drawn start of another start kind must fit the arena too (checked for cfg.start by the config)
+        if start != self.cfg.start and start not in self.cfg.start_mix:
+            # the drawn start of another start kind must fit the arena too (the config checked cfg.start and
+            # every kind of a start mixture)
             rest_z = float(-np.min(self.sim.feet[:, 2]))
             a, b = _reference_starts(self.cfg.trajectory, self.traj)
             lo, hi = _start_box(start, a, rest_z)
