@@ -83,7 +83,10 @@ class Reference:
 
 def hover_action(params, quad: bool, action_type: str) -> np.ndarray:
     """a_hover from the documented action maps: 0 in every action type (motor: (a + 1) m g / n;
-    thrust_torque: collective (a + 1) m g; residual: 0 is the baseline)."""
+    thrust_torque: collective (a + 1) m g; residual: 0 is the baseline; residual_acceleration: 3
+    channels, 0 is the baseline)."""
+    if action_type == "residual_acceleration":
+        return np.zeros(3)
     return np.zeros((4 if quad else 2) if action_type == "motor" else (4 if quad else 3))
 
 

@@ -14,7 +14,7 @@ import splitflyer_env  # noqa: F401  (registers the ids)
 from splitflyer_env import BicopterParams, QuadParams
 from splitflyer_env.envs import ENV_IDS, BicopterEnv, DomainRandomization
 
-ACTION_TYPES = ("motor", "thrust_torque", "residual")
+ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")
 
 
 def _rollout(env, seed, steps, action_seed=0, options=None):
@@ -72,11 +72,13 @@ def test_spaces_and_shapes(env_id):
     for action_type in ACTION_TYPES:
         env = gym.make(env_id, action_type=action_type)
         quad = "Quad" in env_id
-        act_dim = {"motor": 4 if quad else 2, "thrust_torque": 4 if quad else 3, "residual": 4 if quad else 3}[action_type]
+        act_dim = {"motor": 4 if quad else 2, "thrust_torque": 4 if quad else 3, "residual": 4 if quad else 3,
+                   "residual_acceleration": 3}[action_type]
         assert env.action_space.shape == (act_dim,)
         assert env.action_space.dtype == np.float32
         assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
-        obs_dim = 20 + act_dim + (act_dim if action_type == "residual" else 0)
+        # the residuals observe the baseline's command too, in thrust_torque units
+        obs_dim = 20 + act_dim + ((4 if quad else 3) if action_type.startswith("residual") else 0)
         assert env.observation_space.shape == (obs_dim,)
         obs, info = env.reset(seed=0)
         assert obs.dtype == np.float32 and obs.shape == (obs_dim,)

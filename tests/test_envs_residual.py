@@ -127,3 +127,51 @@ def test_quadcopter_residual_zero_is_the_decentralised_baseline():
     stack.step(rig, p, v, a)
     env.step(np.full(4, 0.5, np.float32))
     assert not np.allclose(u.core.sim.state[0], rig.sim.state[0])
+
+
+@pytest.mark.parametrize("env_id, trajectory, module", [("SplitFlyer/Bicopter-v0", "circle_loop", "cw"),
+                                                         ("SplitFlyer/Bicopter-v0", "circle_loop", "ccw"),
+                                                         ("SplitFlyer/Quadcopter-v0", "ellipse_loop", None)])
+def test_residual_acceleration_is_the_flight_stack_on_a_shifted_reference_acceleration(env_id, trajectory, module):
+    """``action_type="residual_acceleration"``: action a flies, bit for bit, the report's FlightStack
+    on the reference (p_d, v_d, a_d + residual_scale g a) -- the residual enters the baseline's
+    position loop as feed-forward acceleration, at the tick of the same control period; a = 0 is
+    the baseline. Negative control: the same actions against the unshifted reference diverge."""
+    kw = {} if module is None else {"module": module}
+    env = gym.make(env_id, action_type="residual_acceleration", residual_scale=0.5, task="track",
+                   trajectory=trajectory, sensor_noise=False, **kw)
+    env.reset(seed=5)
+    u = env.unwrapped
+    assert env.action_space.shape == (3,)
+    rig, plain = _baseline_rig(env), _baseline_rig(env)
+    stack, stack0 = FlightStack(u.params, 1), FlightStack(u.params, 1)
+    if module is not None:
+        for s in (stack, stack0):
+            s.modules[0]._i[:, FW.I_MODE] = BICOPTER  # as after the launch platform's spin-up
+    traj = make_trajectory(trajectory)
+    gen = np.random.default_rng(0)
+    scale = 0.5 * u.params.gravity
+    for k in range(STEPS):
+        act = (gen.uniform(-1.2, 1.2, 3) if k >= 50 else np.zeros(3)).astype(np.float32)  # 0 first, then clipped too
+        p, v, a = traj(np.array([k * 0.01]))
+        stack.step(rig, p, v, a + scale * np.clip(act.astype(np.float64), -1.0, 1.0))
+        stack0.step(plain, p, v, a)
+        _, _, term, trunc, _ = env.step(act)
+        assert not (term or trunc)
+        np.testing.assert_array_equal(u.core.sim.state[0], rig.sim.state[0], err_msg=f"step {k}")
+        if k < 50:  # action 0: the baseline itself
+            np.testing.assert_array_equal(u.core.sim.state[0], plain.sim.state[0])
+    assert np.max(np.abs(rig.sim.state[0, 0:3] - plain.sim.state[0, 0:3])) > 1e-3  # the residual moved it
+
+
+def test_residual_acceleration_observes_the_applied_command():
+    """The observation's baseline entries hold the command of the last control period (the
+    acceleration residual's baseline ticks once the action is known), zeros after a reset."""
+    env = gym.make("SplitFlyer/Bicopter-v0", action_type="residual_acceleration")
+    obs, _ = env.reset(seed=1)
+    core = env.unwrapped.core
+    np.testing.assert_array_equal(obs[-3:], (np.zeros(3) - core.tt_offset) / core.tt_scale)
+    obs, *_ = env.step(np.array([0.2, -0.1, 0.3], np.float32))
+    np.testing.assert_allclose(obs[-3:], (core.u[0] - core.tt_offset) / core.tt_scale, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(obs[-6:-3], [0.2, -0.1, 0.3], rtol=1e-6)  # and the last action
+    assert core.u[0, 0] > 0.5 * core.params.weight  # the baseline's thrust, not the residual's 0

@@ -39,7 +39,7 @@ def _episode_kwargs(**kw):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize("dr", [False, True])
-@pytest.mark.parametrize("action_type", ["motor", "residual"])
+@pytest.mark.parametrize("action_type", ["motor", "residual", "residual_acceleration"])
 def test_vector_env_equals_sync_vector_of_single_envs(env_id, dr, action_type):
     kw = _episode_kwargs(domain_randomization=dr)
     kw["action_type"] = action_type
@@ -88,7 +88,7 @@ def test_world_i_is_a_single_env_seeded_s_plus_i():
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-@pytest.mark.parametrize("action_type", ["motor", "residual"])
+@pytest.mark.parametrize("action_type", ["motor", "residual", "residual_acceleration"])
 def test_same_step_autoreset(env_id, action_type):
     kw = _episode_kwargs()
     kw["action_type"] = action_type  # sensor noise on: final and first observations are real samples
@@ -120,7 +120,7 @@ def test_same_step_autoreset(env_id, action_type):
     assert finals > 0
 
 
-@pytest.mark.parametrize("action_type", ["thrust_torque", "residual"])
+@pytest.mark.parametrize("action_type", ["thrust_torque", "residual", "residual_acceleration"])
 def test_disabled_autoreset_with_reset_mask(action_type):
     kw = _episode_kwargs()
     kw["action_type"] = action_type

@@ -23,9 +23,11 @@ PATHS = [
     ("SplitFlyer/Bicopter-v0", "motor"),
     ("SplitFlyer/Bicopter-v0", "thrust_torque"),
     ("SplitFlyer/Bicopter-v0", "residual"),
+    ("SplitFlyer/Bicopter-v0", "residual_acceleration"),
     ("SplitFlyer/Quadcopter-v0", "motor"),
     ("SplitFlyer/Quadcopter-v0", "thrust_torque"),
     ("SplitFlyer/Quadcopter-v0", "residual"),
+    ("SplitFlyer/Quadcopter-v0", "residual_acceleration"),
 ]
 PATH_IDS = [f"{i.split('/')[1][:-3].lower()}-{a}" for i, a in PATHS]
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]

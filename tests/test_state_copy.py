@@ -27,7 +27,7 @@ from splitflyer_env.rig import FlightRig
 VEHICLES = [("SplitFlyer/Bicopter-v0", {"module": "cw"}), ("SplitFlyer/Bicopter-v0", {"module": "ccw"}),
             ("SplitFlyer/Quadcopter-v0", {})]
 VEHICLE_IDS = ["bicopter-cw", "bicopter-ccw", "quadcopter"]
-ACTIONS = ["motor", "thrust_torque", "residual"]
+ACTIONS = ["motor", "thrust_torque", "residual", "residual_acceleration"]
 # random per-world references, noise, randomisation (gusts included), short episodes from a throw:
 # terminations, truncations and (auto)resets within a few dozen steps
 KW = dict(task="track", trajectory="random", start="hand_throw", sensor_noise=True, domain_randomization=True,

@@ -39,7 +39,8 @@ from splitflyer_env.sensors import SensorParams
 
 BI, QUAD = "SplitFlyer/Bicopter-v0", "SplitFlyer/Quadcopter-v0"
 VEHICLES = {"cw": (BI, {"module": "cw"}), "ccw": (BI, {"module": "ccw"}), "quad": (QUAD, {})}
-ACTION_TYPES = ("motor", "thrust_torque", "residual")
+ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")
+RESIDUALS = ("residual", "residual_acceleration")  # the env runs the baseline
 # one track reference per vehicle: endless loop, random (per-episode draw), phased paper flight
 TRACK = {"cw": "circle_loop", "ccw": "random", "quad": "ellipse"}
 LEVEL = {"position": (0.0, 0.0, 1.0), "velocity": (0.0, 0.0, 0.0), "tilt": (0.0, 0.0), "yaw": 0.0, "yaw_rate": 0.0}
@@ -93,7 +94,7 @@ def test_reward_terms_recomputed_from_true_state(vehicle, action_type, task):
     a_hov = hover_action(u.params, vehicle == "quad", action_type)
     env.reset(seed=seed)
     rng = np.random.default_rng(5)
-    steps = 12 if (vehicle == "quad" and action_type == "residual") else 25
+    steps = 12 if (vehicle == "quad" and action_type in RESIDUALS) else 25
     for k in range(1, steps + 1):
         a = (a_hov + rng.uniform(-0.6, 0.6, a_hov.shape)).astype(np.float32)
         a[k % len(a)] = 1.6 if k % 2 else -1.4  # out of range: the effort uses the clipped action
@@ -133,7 +134,8 @@ def test_observation_entries_without_noise(vehicle, action_type, task):
     u = env.unwrapped
     m = len(env.action_space.low)
     n_head = 6 + 3 * len(lookahead) + 3
-    assert env.observation_space.shape == (n_head + 3 + 2 + m + (m if action_type == "residual" else 0),)
+    n_base = (4 if vehicle == "quad" else 3) if action_type in RESIDUALS else 0  # the baseline command (thrust_torque units)
+    assert env.observation_space.shape == (n_head + 3 + 2 + m + n_base,)
     ref = _reference(vehicle, task, seed)
     obs, _ = env.reset(seed=seed)
     s = u.state
@@ -143,9 +145,9 @@ def test_observation_entries_without_noise(vehicle, action_type, task):
     a_hov = hover_action(u.params, vehicle == "quad", action_type)
     rng = np.random.default_rng(1)
     prev_rates = s.body_rates
-    steps = 10 if (vehicle == "quad" and action_type == "residual") else 30
+    steps = 10 if (vehicle == "quad" and action_type in RESIDUALS) else 30
     # thrust slightly above hover (+10 %) so a start on the floor lifts off instead of chattering in contact
-    lift = np.zeros(m) if action_type == "residual" else (np.full(m, 0.1) if action_type == "motor" else np.eye(m)[0] * 0.1)
+    lift = np.zeros(m) if action_type in RESIDUALS else (np.full(m, 0.1) if action_type == "motor" else np.eye(m)[0] * 0.1)
     for k in range(1, steps + 1):
         a = (a_hov + lift + rng.uniform(-0.15, 0.15, m)).astype(np.float32)
         if k == 4:
@@ -207,7 +209,7 @@ def _platform_rollout(env, seed, steps, options=None):
     obs, _ = env.reset(seed=seed, options={"start": "launch_platform", **(options or {})})
     u = env.unwrapped
     off = np.full(env.action_space.shape, -1.0, np.float32)
-    if u.config.action_type == "residual":
+    if u.config.action_type in RESIDUALS:
         raise ValueError("use motor or thrust_torque actions on the platform")
     out, pos, rates, Rs = [obs], [u.state.position], [u.state.body_rates], [rot(u.state.quaternion)]
     for _ in range(steps):

@@ -2,7 +2,8 @@
 
 Entry points (run from the repository root; see the README's Training section):
 
-* ``python -m train.ppo --config train/configs/bicopter_residual_ppo.toml`` -- PPO (residual or from scratch);
+* ``python -m train.ppo --config train/configs/bicopter_residual_acceleration_ppo.toml`` -- PPO (a residual
+  on the baseline's position loop, ``bicopter_residual_ppo.toml`` on its thrust and torque, or from scratch);
 * ``python -m train.sac --config train/configs/bicopter_residual_sac.toml`` -- SAC;
 * ``python -m train.multiagent --config train/configs/multiagent_residual_ppo.toml`` -- one shared
   residual PPO policy for the two module agents of ``splitflyer_v0`` through the mid-air split;

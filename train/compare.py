@@ -6,7 +6,10 @@ thrusts, never env returns), written to ``train/reports/README.md`` with its fig
 
 Rows per vehicle: the **paper-calibrated baseline** (residual action 0); the **best-tuned
 baseline** (gains from ``python -m train.tune_baseline``, same env-step budget as the RL rows);
-**residual PPO**; **residual SAC**; **from scratch** (PPO, ``action_type="thrust_torque"``). The
+**residual PPO (acceleration)** (``action_type="residual_acceleration"``: the residual enters the
+baseline's position loop as feed-forward acceleration); **residual PPO (torque)** and **residual
+SAC (torque)** (``action_type="residual"``: added to the baseline's thrust and torque command);
+**from scratch** (PPO, ``action_type="thrust_torque"``). The
 learned rows load committed runs ``<models>/<config name>/seed_<k>/`` (``python -m train.sweep``
 writes them), so this command re-evaluates without retraining. Conditions: :data:`CONDITIONS`
 (the paper's flights, domain randomisation, held-out shapes and disturbances). Statistics: for each
@@ -81,7 +84,7 @@ CONDITIONS = {
     },
 }
 HEADLINE = {"bicopter": "paper circle, DR", "quadcopter": "paper ellipse, DR"}
-HEADLINE_VEHICLE = "bicopter"  # its residual PPO row gets --headline-seeds (10) training seeds, the others --seeds (5)
+HEADLINE_VEHICLE = "bicopter"  # its residual PPO rows get --headline-seeds (10) training seeds, the others --seeds (5)
 ENV_IDS = {"bicopter": "SplitFlyer/Bicopter-v0", "quadcopter": "SplitFlyer/Quadcopter-v0"}
 # condition keys: the learned row's own interface (action type, scales, rates) comes from its training config
 CONDITION_KEYS = ("task", "trajectory", "trajectory_kwargs", "domain_randomization", "start", "episode_length",
@@ -107,9 +110,19 @@ class Row:
     note: str = ""
 
 
+# the two residual interfaces (the env's action types): on the position loop's acceleration (the
+# paper's attitude law stays in the loop) and on its (thrust, torque) command
+RESIDUAL_ROWS = ("residual PPO (acceleration)", "residual PPO (torque)")
+HEADLINE_ROW = RESIDUAL_ROWS[0]  # the row the trajectory figure and the closing summary lead with
+ROW_COLORS = {"residual PPO (acceleration)": "tab:blue", "residual PPO (torque)": "tab:purple",
+              "residual SAC (torque)": "tab:orange", "from scratch (PPO)": "tab:green"}
+
+
 def _row_specs(vehicle: str) -> list[tuple[str, str, str]]:
     return [("calibrated baseline", "baseline", ""), ("best-tuned baseline", "tuned", f"{vehicle}_tuned_baseline"),
-            ("residual PPO", "learned", f"{vehicle}_residual_ppo"), ("residual SAC", "learned", f"{vehicle}_residual_sac"),
+            ("residual PPO (acceleration)", "learned", f"{vehicle}_residual_acceleration_ppo"),
+            ("residual PPO (torque)", "learned", f"{vehicle}_residual_ppo"),
+            ("residual SAC (torque)", "learned", f"{vehicle}_residual_sac"),
             ("from scratch (PPO)", "learned", f"{vehicle}_scratch_ppo")]
 
 
@@ -142,7 +155,7 @@ def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> l
             row.note = (f"Optuna, {data['trials']} trials, {data['env_steps']} env-steps; objective "
                         f"{data['calibrated_value']:.4f} -> {data['best_value']:.4f} on its tuning episodes")
         else:
-            n = headline_seeds if (name == "residual PPO" and vehicle == HEADLINE_VEHICLE) else seeds
+            n = headline_seeds if (name in RESIDUAL_ROWS and vehicle == HEADLINE_VEHICLE) else seeds
             for d in _seed_dirs(models, config, n):
                 pol = TrainedPolicy(d)
                 row.policies.append(pol)
@@ -265,7 +278,7 @@ def learning_curves_figure(vehicle: str, rows: list[Row], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
-    colors = {"residual PPO": "tab:blue", "residual SAC": "tab:orange", "from scratch (PPO)": "tab:green"}
+    colors = ROW_COLORS
     for row in rows:
         for k, run in enumerate(row.runs):
             c = _read_curves(run)
@@ -291,7 +304,9 @@ def trajectory_figure(vehicle: str, results: dict, path: Path, dt: float) -> Non
     cond = HEADLINE[vehicle]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     ref_drawn = False
-    for name, c in (("calibrated baseline", "k"), ("residual PPO", "tab:blue")):
+    for name, c in (("calibrated baseline", "k"), *((r, ROW_COLORS[r]) for r in RESIDUAL_ROWS)):
+        if name not in results[cond]:
+            continue
         tr = results[cond][name].get("trace")
         if tr is None:
             continue
@@ -323,29 +338,32 @@ TARGET_CUT = 0.30  # issue 10: residual PPO cuts the calibrated baseline's h-RMS
 
 
 def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
-    """The targets, checked from the numbers: on the headline and every held-out condition, residual
-    PPO against the calibrated baseline (h-RMS IQM cut >= 30 % with the 95 % intervals apart, success
-    rate no lower) and against the best-tuned baseline (h-RMS IQM no worse). ``est``: the
-    :func:`intervals` of every (condition, row)."""
+    """The targets, checked from the numbers: on the headline and every held-out condition, each
+    residual PPO row against the calibrated baseline (h-RMS IQM cut >= 30 % with the 95 % intervals
+    apart, success rate no lower) and against the best-tuned baseline (h-RMS IQM no worse). ``est``:
+    the :func:`intervals` of every (condition, row)."""
     names = {r.name for r in rows}
-    if not {"residual PPO", "calibrated baseline", "best-tuned baseline"} <= names:
+    learned = [r for r in RESIDUAL_ROWS if r in names]
+    if not learned or not {"calibrated baseline", "best-tuned baseline"} <= names:
         return []
     lines = ["Targets (computed by this command from the tables below):", "",
-             "| condition | h-RMS IQM: calibrated -> residual PPO | cut | intervals apart | success: calibrated / "
-             "residual PPO | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
-             "|---|---|---|---|---|---|---|"]
+             "| target condition | row | h-RMS IQM: calibrated -> row | cut | intervals apart | success: calibrated / "
+             "row | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
+             "|---|---|---|---|---|---|---|---|"]
     for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
         if cond != HEADLINE[vehicle] and not held_out:
             continue
-        b, r, t = (est[cond][name] for name in ("calibrated baseline", "residual PPO", "best-tuned baseline"))
-        cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
-        apart = r["h_rms"][2] < b["h_rms"][1]
-        ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
+        b, t = est[cond]["calibrated baseline"], est[cond]["best-tuned baseline"]
         tag = " (held out)" if held_out else " (headline)"
-        lines.append(f"| {cond}{tag} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.0f} % | "
-                     f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % | "
-                     f"{'met' if ok else '**not met**'} | {'yes' if r['h_rms'][0] <= t['h_rms'][0] else '**no**'} "
-                     f"({t['h_rms'][0]:.3f} m) |")
+        for name in learned:
+            r = est[cond][name]
+            cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
+            apart = r["h_rms"][2] < b["h_rms"][1]
+            ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
+            lines.append(f"| {cond}{tag} | {name} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.0f} % | "
+                         f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % | "
+                         f"{'met' if ok else '**not met**'} | {'yes' if r['h_rms'][0] <= t['h_rms'][0] else '**no**'} "
+                         f"({t['h_rms'][0]:.3f} m) |")
     return lines + [""]
 
 
@@ -398,8 +416,8 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
     trajectory_figure(vehicle, results, out / f"{vehicle}_trajectory.png", dt)
     lines += [f"![{vehicle} learning curves]({vehicle}_learning_curves.png)", "",
               f"![{vehicle} trajectory]({vehicle}_trajectory.png)", "",
-              f"Trajectory: {cond}, evaluation episode 0 (the same seed for both): the calibrated baseline "
-              "and residual PPO (seed 0).", ""]
+              f"Trajectory: {cond}, evaluation episode 0 (the same seed for every row): the calibrated baseline "
+              "and the residual PPO rows (seed 0).", ""]
     return "\n".join(lines)
 
 
@@ -478,7 +496,8 @@ def _quick_train(tmp: Path, vehicles: list[str], seeds: int) -> Path:
     tiny = ["total_timesteps=256", "num_envs=4", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
             "sac.learning_starts=64", "sac.buffer_size=1000", "sac.batch_size=32", "sac.gradient_steps=1",
             "progress_bar=false", "env_kwargs.episode_length=1.0", "checkpoint_every=100000"]
-    configs = [f"{v}_{r}" for v in vehicles for r in ("residual_ppo", "residual_sac", "scratch_ppo")]
+    configs = [f"{v}_{r}" for v in vehicles
+               for r in ("residual_acceleration_ppo", "residual_ppo", "residual_sac", "scratch_ppo")]
     configs.append("multiagent_residual_ppo")
     for name in configs:
         for s in range(seeds):

@@ -114,7 +114,7 @@ class BaselinePolicy:
         if o.shape != (self.n, self.core.obs_dim):
             raise ValueError(f"obs must have shape {(self.core.obs_dim,) if self.n == 1 else (self.n, self.core.obs_dim)}, "
                              f"got {np.shape(obs)}")
-        if self.action_type == "residual":
+        if self.action_type in ("residual", "residual_acceleration"):
             a = np.zeros((self.n, self.core.act_dim), np.float32)
             return a[0] if single else a
         meas, a_d, gyro, psi = self._measure(o)

@@ -49,6 +49,17 @@ class BicopterEnv(SplitFlyerEnv):
     compiled, same floats; nominal parameters), scaled by ``residual_scale`` times the
     thrust_torque ranges; action 0 is exactly the baseline.
 
+    ``action_type="residual_acceleration"`` (act_dim 3): a world-frame acceleration added to the
+    reference acceleration a_d that the same baseline's position loop feeds forward, so the
+    paper's attitude law and its xi_d saturation stay in the loop (the residual cannot ask for
+    more tilt than the baseline may); the baseline ticks once the action is known:
+
+    | Num | Action                               | Maps to                                | Unit  |
+    |-----|--------------------------------------|----------------------------------------|-------|
+    | 0-2 | acceleration residual, x_w, y_w, z_w | a_d + a * residual_scale * g           | m/s^2 |
+
+    Action 0 is exactly the baseline.
+
     ## Observation Space
 
     ``Box(-inf, inf, (obs_dim,), float32)``, SI units, world frame unless stated. Sensor values:
@@ -65,9 +76,12 @@ class BicopterEnv(SplitFlyerEnv):
     | 15-17 | gyro body rates (x, y, z); z is the spin, saturates at 34.9   | rad/s |
     | 18-19 | sin psi, cos psi of the fused yaw estimate                    | -     |
     | 20-   | previous (clipped) action, act_dim entries                    | -     |
-    | last 3| residual only: baseline command in thrust_torque action units | -     |
+    | last 3| residuals only: baseline command in thrust_torque action units | -     |
 
-    obs_dim = 20 + act_dim (+ 3 for residual): motor 22, thrust_torque 23, residual 26. More or
+    obs_dim = 20 + act_dim (+ 3 for the residuals): motor 22, thrust_torque 23, residual and
+    residual_acceleration 26. With ``residual_acceleration`` the last 3 entries are the command
+    the rig flew over the last control period (zeros after a reset), since this period's is only
+    known once the action is. More or
     fewer look-ahead times (``lookahead``) add or remove three entries each after index 5.
 
     ## Rewards
@@ -129,7 +143,8 @@ class BicopterEnv(SplitFlyerEnv):
     | start               | see above        | "hover" (phased flights: "launch_platform"); a tuple of kinds,|
     |                     |                  | e.g. ("hover", "launch_platform"): each episode draws one,    |
     |                     |                  | uniformly, from its own seed (reset option start overrides)   |
-    | action_type         | "thrust_torque"  | "motor", "thrust_torque", "residual"                          |
+    | action_type         | "thrust_torque"  | "motor", "thrust_torque", "residual",                         |
+    |                     |                  | "residual_acceleration"                                       |
     | sensor_noise        | True             | True: ``SensorParams()`` (noise, 10 ms mocap latency, gyro    |
     |                     |                  | bias and range); False: perfect sensors; or a SensorParams    |
     | domain_randomization| False            | True, a dict of overrides, or a ``DomainRandomization``       |
@@ -142,7 +157,8 @@ class BicopterEnv(SplitFlyerEnv):
     | tilt_weight         | 0.1              | weight of ``reward_tilt``                                     |
     | arena               | (1.5, 1.5, 2.5)  | m, half-x, half-y, height of the arena                        |
     | max_tilt            | pi / 2           | rad, tilt that ends the episode                               |
-    | residual_scale      | 0.25             | residual range as a fraction of the thrust_torque range       |
+    | residual_scale      | 0.25             | residual range: a fraction of the thrust_torque range         |
+    |                     |                  | (residual) or of g (residual_acceleration)                    |
     | baseline_gains      | None             | ``BicopterGains`` of the residual's baseline                  |
     | params              | None             | a ``BicopterParams`` to fly instead of the nominal module     |
     | render_mode         | None             | "rgb_array" (uint8 (H, W, 3), headless) or "human"            |
@@ -202,6 +218,8 @@ class BicopterEnv(SplitFlyerEnv):
     * v0, 2026-12-15: ``motor`` and ``thrust_torque`` actions centred on hover (action 0 holds
       hover; before, 0 asked half of the thrust range and the vehicle sank); the effort reward is
       now mean(a^2) for every action type. The id stays v0 until the first release.
+    * v0, 2026-12-15: new ``action_type="residual_acceleration"`` (a residual on the baseline's
+      position loop); the other action types are unchanged.
     """
 
     vehicle = "bicopter"

@@ -25,7 +25,7 @@ VEHICLES = ("bicopter", "quadcopter")
 MODULES = ("cw", "ccw")
 TASKS = ("hover", "track")
 STARTS = ("hover", "launch_platform", "hand_throw")
-ACTION_TYPES = ("motor", "thrust_torque", "residual")
+ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")
 RESET_OPTIONS = ("start", "position", "velocity", "tilt", "yaw", "yaw_rate")
 
 PAPER_PLATFORM_SPIN = 10.0  # rad/s, paper "Bicopter Flight" experiments: launch platform ~10 rad/s
@@ -264,7 +264,8 @@ ARGS = table(
         reason="m: half-x, half-y, height; positions beyond 10 km are a blow-up"),
     Arg("max_tilt", "number", lo=0.0, lo_open=True, hi=math.pi, reason="rad, the tilt that ends an episode"),
     Arg("residual_scale", "number", lo=0.0, lo_open=True, hi=2.0,
-        reason="fraction of the thrust_torque range: at 2 a residual reaches every command from any baseline value; beyond it only saturates"),
+        reason="fraction of the thrust_torque range (residual: at 2 it reaches every command from any baseline value; "
+               "beyond it only saturates) or of g (residual_acceleration: 2 g is past every saturation of the position loop)"),
     Arg("render_size", "vector", shape=(2,), lo=16, hi=4096, integral=True, reason="(width, height) pixels"),
     Arg("render_mode", "choice", choices=("human", "rgb_array"), none=True),
     Arg("num_envs", "integer", lo=1, hi=MAX_NUM_ENVS, reason="worlds of the batch"),
@@ -524,8 +525,9 @@ def make_config(
     sensors = _parse_sensors(sensor_noise, rates.control_hz)
     dr = DomainRandomization.parse(domain_randomization)
     if baseline_gains is not None:
-        if action_type != "residual":
-            raise ValueError(f"baseline_gains is only used with action_type='residual', got action_type={action_type!r}")
+        if action_type not in ("residual", "residual_acceleration"):
+            raise ValueError("baseline_gains is only used with action_type='residual' or 'residual_acceleration', "
+                             f"got action_type={action_type!r}")
         from ..controllers.bicopter import BicopterGains
         from ..controllers.quad import QuadGains
 

@@ -54,6 +54,8 @@ from .config import (
 )
 
 MOTOR, THRUST_TORQUE, RESIDUAL = "motor", "thrust_torque", "residual"
+RESIDUAL_ACCELERATION = "residual_acceleration"
+BASELINE_ACTIONS = (RESIDUAL, RESIDUAL_ACCELERATION)  # the env runs the built-in baseline
 
 
 # Episodes up to this many reference rows (655 s at 100 Hz, 4.5 MiB) keep the whole table; longer
@@ -110,6 +112,15 @@ class ReferenceWindow:
         if self.la.size:
             kj = np.minimum(k[:, None] + self.la[None, :], self.last) - self.base[:, None]
             ref_la[:] = self.rows[self._all[:, None], kj, 0:3]
+
+
+_HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi")  # what the ground tick reads
+
+
+def _zero_measurement(n: int, n_imu: int) -> Measurement:
+    """A measurement of ``n`` worlds, all zeros (identity rotations), filled row by row later."""
+    return Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 2)),
+                       np.zeros((n, n_imu, 3)), np.zeros(n))
 
 
 class FlightTaskCore:
@@ -204,21 +215,39 @@ class FlightTaskCore:
             self.a_hover = np.zeros(self.act_dim)
             self.a_idle = np.zeros(self.act_dim)
             self.a_idle[0] = -1.0
-        else:
+        elif self.action_type == RESIDUAL:
             self.act_dim = len(tt_scale)
             self.a_scale = cfg.residual_scale * tt_scale
             self.a_offset = np.zeros(self.act_dim)
             self.a_hover = np.zeros(self.act_dim)
             self.a_idle = np.zeros(self.act_dim)
+        else:
+            # world-frame acceleration added to the reference acceleration a_d that the baseline's
+            # position loop feeds forward: a = 1 asks residual_scale g more (before its saturations)
+            self.act_dim = 3
+            self.a_scale = np.full(3, cfg.residual_scale * p.gravity)
+            self.a_offset = np.zeros(3)
+            self.a_hover = np.zeros(3)
+            self.a_idle = np.zeros(3)
+        baseline = self.action_type in BASELINE_ACTIONS
+        self.residual_acceleration = self.action_type == RESIDUAL_ACCELERATION
         self.action = np.zeros((n, self.act_dim))
-        self.u = np.zeros((n, self.act_dim))
-        self.base_u = np.zeros((n, self.act_dim if self.action_type == RESIDUAL else 0))
+        # the command into the rig (thrust_torque units; motor thrusts for "motor"); with the
+        # acceleration residual, prepare_action writes the residual acceleration (m/s^2) to accel
+        self.u = np.zeros((n, n_rot if self.action_type == MOTOR else len(tt_scale)))
+        self.accel = np.zeros((n, 3 if self.residual_acceleration else 0))
+        self.base_u = np.zeros((n, len(tt_scale) if baseline else 0))
         # what prepare_action adds to offset + scale * a: the baseline command (residual) or zeros
         # (the quadcopter's baseline adds its command at every on-board tick instead)
         add_base = self.action_type == RESIDUAL and not self.is_quad
         self._base = self.base_u if add_base else np.zeros((n, self.act_dim))
+        self._prepared = self.accel if self.residual_acceleration else self.u
         self.motor_u = np.zeros((n, n_rot))
-        self.controller = self._make_controller() if self.action_type == RESIDUAL else None
+        self.controller = self._make_controller() if baseline else None
+        # the acceleration residual's baseline ticks in act (after the action is known) on the
+        # measurement of the last sense, held here (one row per world)
+        self._held = _zero_measurement(n, self.rig.n_imu) if self.residual_acceleration else None
+        self._ref_cmd = np.zeros((n, 9))
 
         # ----------------------------------------------------------- observation / evaluation
         self.obs_dim = 6 + 3 * n_la + 3 + 3 + 2 + self.act_dim + self.base_u.shape[1]
@@ -435,13 +464,27 @@ class FlightTaskCore:
         if type(a) is not np.ndarray or a.dtype.char not in "fd" or not a.flags.c_contiguous:
             a = np.ascontiguousarray(a, dtype=np.float64)
         if a.ndim == 1:
-            bad = K.prepare_action_1(a, self.a_scale, self.a_offset, self._base, self.action, self.u, self.step_count)
+            bad = K.prepare_action_1(a, self.a_scale, self.a_offset, self._base, self.action, self._prepared,
+                                     self.step_count)
         else:
-            bad = K.prepare_action(a, self.a_scale, self.a_offset, self._base, self.action, self.u, self.step_count)
+            bad = K.prepare_action(a, self.a_scale, self.a_offset, self._base, self.action, self._prepared,
+                                   self.step_count)
         if bad >= 0:
             w, i = divmod(int(bad), self.act_dim)
             where = f"action[{i}]" if self.N == 1 else f"action[{w}, {i}]"
             raise ValueError(f"{where} is {a.reshape(-1)[bad]!r}: actions must be finite")
+        if self.residual_acceleration:
+            # the baseline's ground tick on the last sense's measurement, its reference acceleration
+            # a_d plus the residual: the command the rig flies (the quadcopter's attitude loop adds
+            # nothing more on board)
+            r = self._ref_cmd
+            r[:] = self.ref
+            r[:, 6:9] += self.accel
+            self._run_baseline(self._held, ref=r)
+            if self.is_quad:
+                self.u[:] = 0.0
+            else:
+                self.u[:] = self.base_u
         if self.disturbance is not None:  # held over the control period, as in the paper scenarios
             np.multiply(self.sim.mass[:, None], self.disturbance.step(), out=self.sim.external_force)
         try:
@@ -502,14 +545,16 @@ class FlightTaskCore:
                    self.action, self.consts, self.step_count, self.ev)
         self._ref_stale = False
 
-    def _run_baseline(self, meas: Measurement, worlds=None) -> None:
-        """The baseline's ground-station tick (``worlds``: only those, ``meas`` one row each).
+    def _run_baseline(self, meas: Measurement, worlds=None, ref=None) -> None:
+        """The baseline's ground-station tick (``worlds``: only those, ``meas`` one row each) on
+        the reference ``ref`` (N, 9) (default: the env's reference at the current time).
 
         A world whose measurement is not finite (its state blew up) gets a placeholder row (zeros,
         identity rotation) inside the compiled tick, so the controller still runs every other
         world unchanged, and is flagged non-finite.
         """
-        r = self.ref if worlds is None else self.ref[worlds]
+        ref = self.ref if ref is None else ref
+        r = ref if worlds is None else ref[worlds]
         idx = slice(None) if worlds is None else worlds
         bad = self.controller.tick(meas, r, worlds, self.base_u)
         if bad is not None:
@@ -534,7 +579,9 @@ class FlightTaskCore:
             with self.noise.resetting(idx):
                 part = self.rig.measure(idx)
             meas = self._scatter(part, idx)
-        if self.controller is not None:
+        if self.residual_acceleration:
+            self._hold(meas if worlds is None else part, idx)
+        elif self.controller is not None:
             self._run_baseline(meas if worlds is None else part, None if worlds is None else idx)
         out = self.obs if worlds is None else np.empty((len(idx), self.obs_dim), dtype=np.float32)
         K.observe(meas.position, meas.velocity, meas.rotation, meas.gyro, meas.psi, self.ref, self.ref_la,
@@ -542,13 +589,20 @@ class FlightTaskCore:
         if worlds is not None:
             self.obs[idx] = out
 
+    def _hold(self, meas: Measurement, idx: np.ndarray) -> None:
+        """Rows ``idx`` of the held measurement := ``meas`` (one row each), for the next :meth:`act`."""
+        h = self._held
+        rows = slice(None) if idx is self._all else idx
+        for name in _HELD_FIELDS:
+            getattr(h, name)[rows] = getattr(meas, name)
+
     def _scatter(self, part: Measurement, idx: np.ndarray) -> Measurement:
         """A full-batch measurement whose rows ``idx`` are ``part`` (the other rows are zero:
         only rows ``idx`` are read)."""
         n = self.N
         full = Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 2)),
                            np.zeros((n,) + part.gyro.shape[1:]), np.zeros(n))
-        for name in ("position", "velocity", "rotation", "xi", "gyro", "psi"):
+        for name in _HELD_FIELDS:
             getattr(full, name)[idx] = getattr(part, name)
         return full
 
@@ -559,7 +613,9 @@ class FlightTaskCore:
         if self.controller is not None or self.table is None:
             self._update_reference()
             table = self._no_table
-            if self.controller is not None:
+            if self.residual_acceleration:
+                self._hold(meas, self._all)
+            elif self.controller is not None:
                 self._run_baseline(meas)
         else:
             table = self.table

@@ -38,6 +38,17 @@ class QuadcopterEnv(SplitFlyerEnv):
     baseline's command (nominal parameters), scaled by ``residual_scale`` times the thrust_torque
     ranges; action 0 is exactly the baseline.
 
+    ``action_type="residual_acceleration"`` (act_dim 3): a world-frame acceleration added to the
+    reference acceleration a_d that the same baseline's position loop feeds forward (its
+    collective and tilt limits and the on-board attitude loop stay in the loop); the baseline's
+    ground tick runs once the action is known:
+
+    | Num | Action                               | Maps to                                | Unit  |
+    |-----|--------------------------------------|----------------------------------------|-------|
+    | 0-2 | acceleration residual, x_w, y_w, z_w | a_d + a * residual_scale * g           | m/s^2 |
+
+    Action 0 is exactly the baseline.
+
     ## Observation Space
 
     ``Box(-inf, inf, (obs_dim,), float32)``, SI units, world frame unless stated; with the default
@@ -52,10 +63,11 @@ class QuadcopterEnv(SplitFlyerEnv):
     | 12-14 | thrust axis z_b in the world frame                            | -     |
     | 15-17 | body rates, mean of the two boards' gyros                     | rad/s |
     | 18-19 | sin psi, cos psi of the fused yaw estimate                    | -     |
-    | 20-23 | previous (clipped) action                                     | -     |
-    | 24-27 | residual only: baseline command in thrust_torque action units | -     |
+    | 20-   | previous (clipped) action, act_dim entries                    | -     |
+    | last 4| residuals only: baseline command in thrust_torque action units| -     |
 
-    obs_dim = 24 (28 for residual). The quadcopter baseline's attitude loop runs on board at every
+    obs_dim = 20 + act_dim (+ 4 for the residuals): motor and thrust_torque 24, residual 28,
+    residual_acceleration 27. The quadcopter baseline's attitude loop runs on board at every
     200-Hz tick (compiled, inside the control period), so its "command" entries are the latest tick's (T, M), the mean of the two
     modules' laws (all -1 / 0 right after a reset).
 
@@ -78,6 +90,8 @@ class QuadcopterEnv(SplitFlyerEnv):
       hover; before, 0 asked half of the thrust range and the quadcopter fell, crashing at 1.3 s);
       the effort reward is now mean(a^2) for every action type. The id stays v0 until the
       first release.
+    * v0, 2026-12-15: new ``action_type="residual_acceleration"`` (a residual on the baseline's
+      position loop); the other action types are unchanged.
     """
 
     vehicle = "quadcopter"
