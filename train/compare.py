@@ -415,6 +415,9 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
     dt = results[cond][base]["dt"]
     trajectory_figure(vehicle, results, out / f"{vehicle}_trajectory.png", dt)
     lines += [f"![{vehicle} learning curves]({vehicle}_learning_curves.png)", "",
+              "Learning curves: each row on its own training conditions and reward (the acceleration rows also "
+              "start half their episodes on the launch platform; the residual rows' effort term counts only the "
+              "residual), so returns compare within a row, not across rows: the tables above compare the rows.", "",
               f"![{vehicle} trajectory]({vehicle}_trajectory.png)", "",
               f"Trajectory: {cond}, evaluation episode 0 (the same seed for every row): the calibrated baseline "
               "and the residual PPO rows (seed 0).", ""]
@@ -479,8 +482,15 @@ def write_report(out: Path, sections: list[str], args_line: str, spec: dict, qui
         "rate only in the rotating body frame). The pilots were judged on the training conditions and on the "
         "evaluation conditions, so the learned rows' conditions are not strictly unseen by the recipe choice; "
         "the held-out conditions were never trained on. A first sweep of the quadcopter's residual PPO row on the "
-        "old recipe was discarded for the bicopter's recipe; its runs are not in this report. Every other row "
-        "is its first sweep.", "",
+        "old recipe was discarded for the bicopter's recipe; its runs are not in this report. The torque residual "
+        "rows then met the error target but ended more episodes early (out of the arena, mostly in the take-off "
+        "from the launch platform, whose 10 rad/s spin the hover-start training never showed). The acceleration "
+        "residual (`action_type=\"residual_acceleration\"`, the paper's attitude law and its tilt saturation "
+        "kept in the loop) was added for that, its recipe (`residual_scale = 1.0`, i.e. up to 1 g; "
+        "`start = [\"hover\", \"launch_platform\"]`; the torque rows' other settings) chosen from single-seed "
+        "pilots of 3-5 M env-steps (residual_scale 0.5 / 1.0 / 2.0, hover-only / mixed starts, frame stack 1 / 4) "
+        "evaluated on every condition here, held-out ones included (so those are not strictly unseen by this "
+        "choice either; none was trained on). Every other row is its first sweep.", "",
     ]
     path = out / "README.md"
     path.write_text("\n".join(head + sections) + "\n")

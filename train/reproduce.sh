@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Retrain every run behind train/reports/README.md and regenerate the report (about 70 min on 2 cores,
+# Retrain every run behind train/reports/README.md and regenerate the report (about 90 min on 2 cores,
 # two trials at a time; see the README, Training). Run from the repository root with the [train,sweep]
 # extras installed. Existing finished runs in train/models/ are skipped by the sweep: move them away
 # to retrain from scratch.
@@ -9,6 +9,8 @@ python -m train.sweep --configs train/configs/quadcopter_residual_ppo.toml train
 python -m train.sweep --configs train/configs/bicopter_residual_ppo.toml --seeds 0-9 --set progress_bar=false
 python -m train.sweep --configs train/configs/bicopter_residual_sac.toml train/configs/bicopter_scratch_ppo.toml \
     --seeds 0-4 --set progress_bar=false
+python -m train.sweep --configs train/configs/bicopter_residual_acceleration_ppo.toml --seeds 0-9 --set progress_bar=false
+python -m train.sweep --configs train/configs/quadcopter_residual_acceleration_ppo.toml --seeds 0-4 --set progress_bar=false
 [ -f train/models/bicopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/bicopter_residual_ppo.toml
 [ -f train/models/quadcopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/quadcopter_residual_ppo.toml
 python -m train.compare
