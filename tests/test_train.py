@@ -33,7 +33,9 @@ def tiny(name: str, *extra: str) -> C.TrainConfig:
 def test_committed_configs_load(path):
     cfg = C.load(path)
     assert cfg.env_id in C.ENV_IDS and cfg.algo in C.ALGOS
-    if "residual" in path.stem:
+    if "residual_acceleration" in path.stem:
+        assert cfg.env_kwargs["action_type"] == "residual_acceleration" and cfg.residual_init
+    elif "residual" in path.stem:
         assert cfg.env_kwargs["action_type"] == "residual" and cfg.residual_init
     if "scratch" in path.stem:
         assert cfg.env_kwargs["action_type"] == "thrust_torque" and not cfg.residual_init

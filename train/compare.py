@@ -348,7 +348,7 @@ def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
         return []
     lines = ["Targets (computed by this command from the tables below):", "",
              "| target condition | row | h-RMS IQM: calibrated -> row | cut | intervals apart | success: calibrated / "
-             "row | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
+             "row [95 % interval] | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
              "|---|---|---|---|---|---|---|---|"]
     for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
         if cond != HEADLINE[vehicle] and not held_out:
@@ -360,8 +360,9 @@ def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
             cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
             apart = r["h_rms"][2] < b["h_rms"][1]
             ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
-            lines.append(f"| {cond}{tag} | {name} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.0f} % | "
-                         f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % | "
+            lines.append(f"| {cond}{tag} | {name} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.1f} % | "
+                         f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % "
+                         f"[{100 * r['success'][1]:.0f}, {100 * r['success'][2]:.0f}] | "
                          f"{'met' if ok else '**not met**'} | {'yes' if r['h_rms'][0] <= t['h_rms'][0] else '**no**'} "
                          f"({t['h_rms'][0]:.3f} m) |")
     return lines + [""]
