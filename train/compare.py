@@ -360,7 +360,7 @@ def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
             cut = 1.0 - r["h_rms"][0] / b["h_rms"][0]
             apart = r["h_rms"][2] < b["h_rms"][1]
             ok = cut >= TARGET_CUT and apart and r["success"][0] >= b["success"][0]
-            lines.append(f"| {cond}{tag} | {name} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.1f} % | "
+            lines.append(f"| {cond}{tag} | {name} | {b['h_rms'][0]:.3f} -> {r['h_rms'][0]:.3f} m | {100 * cut:+.2f} % | "
                          f"{'yes' if apart else 'no'} | {100 * b['success'][0]:.0f} % / {100 * r['success'][0]:.0f} % "
                          f"[{100 * r['success'][1]:.0f}, {100 * r['success'][2]:.0f}] | "
                          f"{'met' if ok else '**not met**'} | {'yes' if r['h_rms'][0] <= t['h_rms'][0] else '**no**'} "
