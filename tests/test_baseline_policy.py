@@ -42,9 +42,11 @@ def test_baseline_policy_flies_the_paper_flight_like_the_residual_baseline(env_i
 
 
 def test_residual_policy_is_zero_and_batches_work():
-    env = gym.make("SplitFlyer/Bicopter-v0", action_type="residual")
-    obs, _ = env.reset(seed=0)
-    np.testing.assert_array_equal(BaselinePolicy(env)(obs), np.zeros(3, np.float32))
+    for vehicle, action_type, dim in (("Bicopter", "residual", 3), ("Bicopter", "residual_acceleration", 3),
+                                      ("Quadcopter", "residual", 4), ("Quadcopter", "residual_acceleration", 3)):
+        env = gym.make(f"SplitFlyer/{vehicle}-v0", action_type=action_type)
+        obs, _ = env.reset(seed=0)
+        np.testing.assert_array_equal(BaselinePolicy(env)(obs), np.zeros(dim, np.float32))
     n = 3
     venv = gym.make_vec("SplitFlyer/Quadcopter-v0", num_envs=n, vectorization_mode="vector_entry_point")
     pol = BaselinePolicy(venv)
