@@ -81,8 +81,8 @@ class BicopterEnv(SplitFlyerEnv):
     obs_dim = 20 + act_dim (+ 3 for the residuals): motor 22, thrust_torque 23, residual and
     residual_acceleration 26. With ``residual_acceleration`` the last 3 entries are the command
     the rig flew over the last control period (zeros after a reset), since this period's is only
-    known once the action is. More or
-    fewer look-ahead times (``lookahead``) add or remove three entries each after index 5.
+    known once the action is. More or fewer look-ahead times (``lookahead``) add or remove three
+    entries each after index 5.
 
     ## Rewards
 
