@@ -38,6 +38,7 @@ from ..controllers.stack import ModuleFlightSoftware
 from ..rig import Measurement
 from ..sensors import xi_from_rotation
 from ..torque_generation import bicopter_motor_thrusts
+from .config import BASELINE_ACTION_TYPES
 
 
 def _core(env):
@@ -114,7 +115,7 @@ class BaselinePolicy:
         if o.shape != (self.n, self.core.obs_dim):
             raise ValueError(f"obs must have shape {(self.core.obs_dim,) if self.n == 1 else (self.n, self.core.obs_dim)}, "
                              f"got {np.shape(obs)}")
-        if self.action_type in ("residual", "residual_acceleration"):
+        if self.action_type in BASELINE_ACTION_TYPES:
             a = np.zeros((self.n, self.core.act_dim), np.float32)
             return a[0] if single else a
         meas, a_d, gyro, psi = self._measure(o)

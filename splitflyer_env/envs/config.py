@@ -26,6 +26,7 @@ MODULES = ("cw", "ccw")
 TASKS = ("hover", "track")
 STARTS = ("hover", "launch_platform", "hand_throw")
 ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")
+BASELINE_ACTION_TYPES = ("residual", "residual_acceleration")  # the env runs the built-in baseline (baseline_gains)
 RESET_OPTIONS = ("start", "position", "velocity", "tilt", "yaw", "yaw_rate")
 
 PAPER_PLATFORM_SPIN = 10.0  # rad/s, paper "Bicopter Flight" experiments: launch platform ~10 rad/s
@@ -525,7 +526,7 @@ def make_config(
     sensors = _parse_sensors(sensor_noise, rates.control_hz)
     dr = DomainRandomization.parse(domain_randomization)
     if baseline_gains is not None:
-        if action_type not in ("residual", "residual_acceleration"):
+        if action_type not in BASELINE_ACTION_TYPES:
             raise ValueError("baseline_gains is only used with action_type='residual' or 'residual_acceleration', "
                              f"got action_type={action_type!r}")
         from ..controllers.bicopter import BicopterGains

@@ -40,6 +40,7 @@ from . import _kernels as K
 from . import episode
 from ._rng import PerWorldNormal, gust_step
 from .config import (
+    BASELINE_ACTION_TYPES,
     RESET_ARGS,
     RESET_OPTIONS,
     START_TILT,
@@ -55,7 +56,6 @@ from .config import (
 
 MOTOR, THRUST_TORQUE, RESIDUAL = "motor", "thrust_torque", "residual"
 RESIDUAL_ACCELERATION = "residual_acceleration"
-BASELINE_ACTIONS = (RESIDUAL, RESIDUAL_ACCELERATION)  # the env runs the built-in baseline
 
 
 # Episodes up to this many reference rows (655 s at 100 Hz, 4.5 MiB) keep the whole table; longer
@@ -114,12 +114,12 @@ class ReferenceWindow:
             ref_la[:] = self.rows[self._all[:, None], kj, 0:3]
 
 
-_HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi")  # what the ground tick reads
+_HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi")  # what the ground tick and the observation read
 
 
 def _zero_measurement(n: int, n_imu: int) -> Measurement:
-    """A measurement of ``n`` worlds, all zeros (identity rotations), filled row by row later."""
-    return Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 2)),
+    """A measurement of ``n`` worlds, all zeros, whose rows are filled before they are read."""
+    return Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 2)),
                        np.zeros((n, n_imu, 3)), np.zeros(n))
 
 
@@ -229,7 +229,7 @@ class FlightTaskCore:
             self.a_offset = np.zeros(3)
             self.a_hover = np.zeros(3)
             self.a_idle = np.zeros(3)
-        baseline = self.action_type in BASELINE_ACTIONS
+        baseline = self.action_type in BASELINE_ACTION_TYPES
         self.residual_acceleration = self.action_type == RESIDUAL_ACCELERATION
         self.action = np.zeros((n, self.act_dim))
         # the command into the rig (thrust_torque units; motor thrusts for "motor"); with the
@@ -246,8 +246,9 @@ class FlightTaskCore:
         self.controller = self._make_controller() if baseline else None
         # the acceleration residual's baseline ticks in act (after the action is known) on the
         # measurement of the last sense, held here (one row per world)
+        # (every row is written by the first sense, the reset's, before an act reads it)
         self._held = _zero_measurement(n, self.rig.n_imu) if self.residual_acceleration else None
-        self._ref_cmd = np.zeros((n, 9))
+        self._ref_cmd = np.zeros((n, 9 if self.residual_acceleration else 0))  # its reference with a_d shifted
 
         # ----------------------------------------------------------- observation / evaluation
         self.obs_dim = 6 + 3 * n_la + 3 + 3 + 2 + self.act_dim + self.base_u.shape[1]
@@ -475,15 +476,13 @@ class FlightTaskCore:
             raise ValueError(f"{where} is {a.reshape(-1)[bad]!r}: actions must be finite")
         if self.residual_acceleration:
             # the baseline's ground tick on the last sense's measurement, its reference acceleration
-            # a_d plus the residual: the command the rig flies (the quadcopter's attitude loop adds
-            # nothing more on board)
+            # a_d plus the residual: the command the rig flies (the quadcopter's on-board attitude
+            # loop gets du = self.u, which stays zero: nothing writes it in this mode)
             r = self._ref_cmd
             r[:] = self.ref
             r[:, 6:9] += self.accel
             self._run_baseline(self._held, ref=r)
-            if self.is_quad:
-                self.u[:] = 0.0
-            else:
+            if not self.is_quad:
                 self.u[:] = self.base_u
         if self.disturbance is not None:  # held over the control period, as in the paper scenarios
             np.multiply(self.sim.mass[:, None], self.disturbance.step(), out=self.sim.external_force)
@@ -599,9 +598,7 @@ class FlightTaskCore:
     def _scatter(self, part: Measurement, idx: np.ndarray) -> Measurement:
         """A full-batch measurement whose rows ``idx`` are ``part`` (the other rows are zero:
         only rows ``idx`` are read)."""
-        n = self.N
-        full = Measurement(np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 2)),
-                           np.zeros((n,) + part.gyro.shape[1:]), np.zeros(n))
+        full = _zero_measurement(self.N, part.gyro.shape[1])
         for name in _HELD_FIELDS:
             getattr(full, name)[idx] = getattr(part, name)
         return full
