@@ -113,7 +113,6 @@ class Row:
 # the two residual interfaces (the env's action types): on the position loop's acceleration (the
 # paper's attitude law stays in the loop) and on its (thrust, torque) command
 RESIDUAL_ROWS = ("residual PPO (acceleration)", "residual PPO (torque)")
-HEADLINE_ROW = RESIDUAL_ROWS[0]  # the row the trajectory figure and the closing summary lead with
 ROW_COLORS = {"residual PPO (acceleration)": "tab:blue", "residual PPO (torque)": "tab:purple",
               "residual SAC (torque)": "tab:orange", "from scratch (PPO)": "tab:green"}
 
@@ -278,7 +277,6 @@ def learning_curves_figure(vehicle: str, rows: list[Row], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
-    colors = ROW_COLORS
     for row in rows:
         for k, run in enumerate(row.runs):
             c = _read_curves(run)
@@ -286,7 +284,7 @@ def learning_curves_figure(vehicle: str, rows: list[Row], path: Path) -> None:
             for i, (y, yl) in enumerate((("reward", "episode return"), ("rms", "episode RMS position error (m)"))):
                 for j, (x, xl) in enumerate((("steps", "env-steps"), ("wall", "training wall-clock (s)"))):
                     ok = np.isfinite(c[y]) & np.isfinite(c[x])
-                    ax[i, j].plot(c[x][ok], c[y][ok], color=colors.get(row.name, "k"), lw=0.8, alpha=0.7, label=lab)
+                    ax[i, j].plot(c[x][ok], c[y][ok], color=ROW_COLORS.get(row.name, "k"), lw=0.8, alpha=0.7, label=lab)
                     ax[i, j].set(xlabel=xl, ylabel=yl)
     ax[0, 0].legend(fontsize=8)
     fig.suptitle(f"{vehicle}: learning curves (one line per training seed; training conditions)")
@@ -507,8 +505,7 @@ def _quick_train(tmp: Path, vehicles: list[str], seeds: int) -> Path:
     tiny = ["total_timesteps=256", "num_envs=4", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
             "sac.learning_starts=64", "sac.buffer_size=1000", "sac.batch_size=32", "sac.gradient_steps=1",
             "progress_bar=false", "env_kwargs.episode_length=1.0", "checkpoint_every=100000"]
-    configs = [f"{v}_{r}" for v in vehicles
-               for r in ("residual_acceleration_ppo", "residual_ppo", "residual_sac", "scratch_ppo")]
+    configs = [config for v in vehicles for _, kind, config in _row_specs(v) if kind == "learned"]
     configs.append("multiagent_residual_ppo")
     for name in configs:
         for s in range(seeds):
