@@ -12,7 +12,7 @@ a frozen dataclass):
   constants (e.g. the precomputed reference table) and are skipped; so are the names a class
   lists in ``_STATE_CONSTANTS``;
 * a ``numpy.random.Generator``: its bit generator's state (and, for a subclass such as
-  :class:`~splitflyer_env.envs._rng.PerWorldNormal`, its attributes too);
+  :class:`~splitflyer_env.task._rng.PerWorldNormal`, its attributes too);
 * another engine object, or a list / tuple of them: walked recursively (an object reached twice
   is captured once);
 * anything else (numbers, strings, frozen parameter dataclasses, lists of them): copied by value.

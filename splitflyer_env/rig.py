@@ -194,6 +194,54 @@ class FlightRig:
             sensors, self.rates.control_hz, self.rates.onboard_hz, self.velocity_cutoff_hz
         )
 
+    def set_params(self, params, worlds=None) -> None:
+        """Give the selected worlds other physical parameters of the same vehicle type (domain
+        randomisation); takes effect at the next step."""
+        self.sim.set_params(params, worlds)
+
+    @property
+    def mass(self) -> np.ndarray:
+        """(N,) each world's mass, kg (read-only view)."""
+        return self.sim.mass
+
+    @property
+    def wind(self) -> np.ndarray:
+        """(N, 3) world-frame wind velocity each world's rotors feel, m/s (a read-only copy; set it
+        with :meth:`set_wind`)."""
+        return self.sim.wind.copy()
+
+    def set_wind(self, wind, worlds=None) -> None:
+        """Set the wind velocity (m/s, world frame) of the selected worlds: ``wind`` (3,) for all
+        of them or (k, 3) one row each; held until set again (the rotor drag reads the airspeed
+        relative to it)."""
+        if worlds is None:
+            self.sim.wind[:] = wind
+        else:
+            self.sim.wind[self.sim._index(worlds)] = wind
+
+    @property
+    def external_force(self) -> np.ndarray:
+        """(N, 3) external world-frame force on each body, N (a read-only copy; set it with
+        :meth:`set_external_force` / :meth:`set_external_acceleration`)."""
+        return self.sim.external_force.copy()
+
+    def set_external_force(self, force, worlds=None) -> None:
+        """Apply an external world-frame force (N) at the CoM of the selected worlds, (3,) or (k, 3),
+        held until set again."""
+        if worlds is None:
+            self.sim.external_force[:] = force
+        else:
+            self.sim.external_force[self.sim._index(worlds)] = force
+
+    def set_external_acceleration(self, accel, worlds=None) -> None:
+        """:meth:`set_external_force` of ``mass * accel`` (m/s^2, (N, 3) or for ``worlds`` (k, 3)):
+        an air-flow disturbance given as the acceleration it would give the body."""
+        if worlds is None:
+            np.multiply(self.sim.mass[:, None], accel, out=self.sim.external_force)
+        else:
+            idx = self.sim._index(worlds)
+            self.sim.external_force[idx] = self.sim.mass[idx, None] * accel
+
     def reset(self, worlds=None, **state) -> None:
         """Reset the selected worlds' physics (kwargs of :meth:`Simulator.reset`) and sensors.
 
@@ -289,7 +337,7 @@ class FlightRig:
         """Standard normals for ``rows`` (None: every world), one world-first block."""
         if rows is None:
             return self.rng.standard_normal((self.num_worlds, *shape))
-        if hasattr(self.rng, "normals"):  # per-world streams (splitflyer_env.envs._rng.PerWorldNormal)
+        if hasattr(self.rng, "normals"):  # per-world streams (splitflyer_env.task._rng.PerWorldNormal)
             return self.rng.normals(rows, shape)
         return self.rng.standard_normal((len(rows), *shape))
 

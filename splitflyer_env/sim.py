@@ -241,6 +241,12 @@ class Simulator(KeepsArrayViews):
         return self._diag[:, dynamics.DG_CRASHED] > 0.0
 
     @property
+    def crash_flags(self) -> np.ndarray:
+        """(N,) float view of the latched crash flag (1.0 once :attr:`crashed`), updated in place by
+        every step: the envs' compiled evaluations read it without a copy (do not write)."""
+        return self._diag[:, dynamics.DG_CRASHED]
+
+    @property
     def released(self) -> np.ndarray:
         """(N,) bool: the world lifted off its launch platform since reset."""
         return self._diag[:, dynamics.DG_RELEASED] > 0.0

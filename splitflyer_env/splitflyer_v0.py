@@ -14,9 +14,9 @@ while env.agents:
 |-------------------|---------------------------------------------------------------------------|
 | Agents            | ``["bicopter_cw", "bicopter_ccw"]`` (``num_robots=K``: ``bicopter_cw_0``,  |
 |                   | ``bicopter_ccw_0``, ..., ``bicopter_ccw_{K-1}``)                          |
-| Action shape      | (2,) motor, (3,) thrust_torque / residual; +1 with ``split_on_request``   |
+| Action shape      | (2,) motor, (3,) thrust_torque / residual(_acceleration); +1 on request   |
 | Action values     | [-1, 1] (float32; clipped)                                                 |
-| Observation shape | (31 + act_dim,) with two look-ahead times (+3 for residual)               |
+| Observation shape | (31 + act_dim,) with two look-ahead times (+3 for the residual types)     |
 | State shape       | (47 K,)                                                                   |
 | Parallel API      | yes (``parallel_env``); AEC through ``parallel_to_aec`` (``env``)          |
 
@@ -75,6 +75,13 @@ hover in every mode. Its meaning follows the mode the agent's module is in:
   A released module flies the quadcopter law until its spin is detected: its residual torque
   channels then add to that law's body torque (quad frame, split scale l f_max / 4), its thrust
   channel to its own share of the collective.
+* ``"residual_acceleration"`` (3): a world-frame acceleration a * residual_scale * g added to the
+  reference acceleration a_d that the same per-module baseline's position loop feeds forward
+  (docked: each board's decentralised quadcopter law; split: the bicopter law, or the quadcopter
+  law until the spin is detected), so the laws' attitude saturations stay in the loop; the
+  baseline ticks once the action is known, on the last observation's measurement, as in
+  ``Bicopter-v0``; action 0 is exactly the baseline. Its baseline entries are the command flown
+  over the last control period (zeros after a reset).
 * ``split_on_request=True`` adds one channel: > 0 requests the release.
 
 Actions of agents that are done are not accepted (PettingZoo); a missing live agent, an unknown
@@ -83,23 +90,38 @@ agent, a wrong shape or a NaN / inf raise ``ValueError`` naming the agent.
 ## Observation Space
 
 Per agent ``Box(-inf, inf, (obs_dim,), float32)``, world frame, from the sensors the agent's
-own board and the ground station have (docked: the quadcopter body's mocap, its own board):
+own board and the ground station have (docked: the quadcopter body's mocap, its own board). It
+is the module task's one layout (:mod:`splitflyer_env.task.observation`,
+``env.core.layout`` names every slot): it **starts with exactly the** ``SplitFlyer/Bicopter-v0``
+**observation** of the agent's module (same entries, order and units, action type for action
+type), then the multi-agent entries. With two look-ahead times:
 
 | Num     | Observation                                                           | Unit  |
 |---------|-----------------------------------------------------------------------|-------|
 | 0-2     | position error p_meas - p_ref                                         | m     |
 | 3-5     | velocity error v_est - v_ref                                          | m/s   |
-| 6-8     | reference acceleration a_ref                                          | m/s^2 |
-| 9-11    | reference position p_ref                                              | m     |
-| 12-17   | look-ahead p_ref(t + 0.25 s) - p_ref(t), p_ref(t + 0.5 s) - p_ref(t)  | m     |
-| 18-20   | z axis of the agent's module frame (mocap)                            | -     |
-| 21-23   | x axis of the agent's module frame (mocap)                            | -     |
-| 24-26   | own board's gyro, module frame                                        | rad/s |
-| 27-28   | sin psi, cos psi of its own board's fused yaw                         | -     |
-| 29      | mode: 0 docked, 1 split                                               | -     |
-| 30      | time to the scheduled split, s (-1: none scheduled, 0 once split)     | s     |
-| 31-     | previous (clipped) action                                             | -     |
-| last 3  | residual only: baseline command (T / T_h - 1, tau / tau range)        | -     |
+| 6-11    | look-ahead p_ref(t + 0.25 s) - p_ref(t), p_ref(t + 0.5 s) - p_ref(t)  | m     |
+| 12-14   | z axis of the agent's module frame (mocap)                            | -     |
+| 15-17   | own board's gyro, module frame                                        | rad/s |
+| 18-19   | sin psi, cos psi of its own board's fused yaw                         | -     |
+| 20-     | previous (clipped) action, act_dim entries (not the request channel)  | -     |
+| next 3  | residual types only: baseline command (T - T_h, tau) / ranges         | -     |
+| then 3  | reference acceleration a_ref                                          | m/s^2 |
+| then 3  | reference position p_ref                                              | m     |
+| then 3  | x axis of the agent's module frame (mocap)                            | -     |
+| then 1  | mode: 0 docked, 1 split                                               | -     |
+| then 1  | time to the scheduled split, s (-1: none scheduled, 0 once split)     | s     |
+| last 1  | ``split_on_request`` only: the previous request channel               | -     |
+
+**Split**, the first ``obs_dim(Bicopter-v0)`` entries (23 for thrust_torque, 26 for the residual
+types, 22 for motor) are the ``Bicopter-v0`` observation of that module: a policy trained there
+flies it unchanged (``policy(obs[:n])``, frame stacks included); the baseline entries use the
+module's T_h = m g and l f_max / 4, as there. **Docked**, the first 6 + 3 n_la + 3 entries are
+``Quadcopter-v0``'s (the quadcopter body's mocap feedback; the module frame's z axis is the
+body's); the rest differ where a module cannot see what the quadcopter env observes: the gyro and
+yaw are the agent's own board's (module frame, not the mean of both boards), the action has the
+module's 3 (or 2) channels, not the quadcopter's 4, and the baseline entries are (T - T_h, M_x,
+M_y) / (T_h, l f_max / 2, l f_max / 2) with the quadcopter's T_h = m_quad g.
 
 ## Rewards
 
@@ -134,7 +156,7 @@ robot felt by its docked body and after the split by both modules), ``render_mod
 
 ## Starting State
 
-Drawn from the env's ``np_random`` as in the single-agent envs (:mod:`splitflyer_env.envs.episode`),
+Drawn from the env's ``np_random`` as in the single-agent envs (:mod:`splitflyer_env.task.episode`),
 for the docked robot (at ``hover_position``) or, with ``"start_split"``, for each module (at its own
 hover point): ``start="hover"`` (default: +-0.1 m, +-0.1 m/s, tilt +-0.05 rad; docked yaw and yaw
 rate +-0.2, a module spinning at U(0.9, 1.1) Omega_z*), ``"launch_platform"`` (on the floor, motors
@@ -145,8 +167,11 @@ the ``"ground"`` schedule's only start) or ``"hand_throw"`` (thrown at U(0.5, 1.
 ``reset(seed=, options=)``: ``start``, and ``position``, ``velocity``, ``tilt``, ``yaw``,
 ``yaw_rate`` override the drawn start (docked: of the robot; start_split: of both modules;
 ``position`` only for one docked robot, since it would put several bodies on one point);
-``split_time`` (midair; before the episode's end, or inf). Unknown option names are ignored with
-a warning (PettingZoo's API test passes one); bad values raise ``ValueError`` (the ranges of the
+``split_time`` (midair; before the episode's end, or inf). The module task's one options rule
+(:func:`splitflyer_env.task.options.parse_reset_options`): under this PettingZoo API an unknown
+option name is ignored with an ``UnknownOptionWarning`` (PettingZoo's own API test resets with
+``options={"options": 1}`` and requires it to pass; the Gymnasium envs raise on it, same
+message); bad values raise ``ValueError`` (the ranges of the
 single-agent envs' ``RESET_ARGS``: feet above the floor, speed <= 10 m/s, yaw rate <= 60 rad/s,
 nothing the launch platforms would drop). Arguments are validated by the same table
 (``splitflyer_env.multiagent.core.MA_ARGS``), plus the layout: robots and modules at least their
@@ -159,8 +184,15 @@ Downwash between modules is not modelled (see :mod:`splitflyer_env.world`).
 ``BaselinePolicy(env)`` is the paper's firmware as a per-agent policy ``obs -> action`` (each
 agent's own observation only; mode detection, the decentralised quadcopter law docked, the
 bicopter law after the split): ``actions = policy(obs)``. It flies the sequential experiment and
-the mid-air split with ``thrust_torque`` or ``motor`` actions; with ``residual`` actions it
+the mid-air split with ``thrust_torque`` or ``motor`` actions; with the residual types it
 returns zeros (the env then runs the same software with its 200 Hz attitude loop).
+
+## Policies from the single-agent envs
+
+``splitflyer_env.experiments.transfer`` flies a policy trained on ``Bicopter-v0`` on both split
+modules of ``splitflyer_v0`` (the baseline flies the docked phase), reading each agent's
+``Bicopter-v0`` block; ``mirror=True`` flies the CCW module through the mirror image of the CW
+module it was trained on (the two modules are mirror images: see that module).
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ class SplitFlyerWorld:
         num_robots: R.
         rates, sensors, max_mocap_latency: as :class:`~splitflyer_env.rig.FlightRig`.
         quad_rng, module_rng: random streams of the two rigs' sensor noise (``Generator`` or
-            :class:`~splitflyer_env.envs._rng.PerWorldNormal` of R and 2R worlds).
+            :class:`~splitflyer_env.task._rng.PerWorldNormal` of R and 2R worlds).
         **sim_kwargs: simulator options (ground_effect, contact, platform_accel, physics) of both rigs.
 
     Attributes: ``docked`` (R,) bool; ``module_alive`` (R, 2) bool, the module's body is simulated
@@ -116,6 +116,54 @@ class SplitFlyerWorld:
         """(R,) simulated time since each robot's reset, s."""
         mod_t = self.modules.sim.time.reshape(-1, N_MODULES).max(axis=1)
         return np.where(self.docked, self.quad.sim.time, mod_t)
+
+    # ----------------------------------------------------------------- the robots' parameters and air
+    def set_robot_params(self, params: QuadParams, robots) -> None:
+        """Give ``robots`` other physical parameters (domain randomisation): the docked body
+        ``params`` and, after a split, its modules ``params.cw`` / ``params.ccw``."""
+        if not isinstance(params, QuadParams):
+            raise ValueError(f"params must be QuadParams, got {type(params).__name__}")
+        idx = self._idx(robots)
+        self.quad.set_params(params, idx)
+        self.modules.set_params(params.cw, N_MODULES * idx)
+        self.modules.set_params(params.ccw, N_MODULES * idx + 1)
+
+    def set_sensor_params(self, sensors, robots) -> None:
+        """Sensor parameters of ``robots``: the docked body's rig and both modules' boards."""
+        idx = self._idx(robots)
+        self.quad.set_sensor_params(sensors, idx)
+        self.modules.set_sensor_params(sensors, self.rows(idx))
+
+    def _per_robot(self, name: str, value, robots) -> tuple[np.ndarray, np.ndarray]:
+        idx = self._idx(robots) if robots is not None else np.arange(self.num_robots)
+        v = np.asarray(value, dtype=float)
+        try:
+            v = np.broadcast_to(v, (idx.size, 3))
+        except ValueError:
+            raise ValueError(f"{name} must be (3,) or ({idx.size}, 3), got shape {v.shape}") from None
+        return idx, v
+
+    def set_wind(self, wind, robots=None) -> None:
+        """Wind velocity (m/s, world frame) around ``robots`` ((3,) or one row each): felt by the
+        docked body and by both its modules after the split (the same air around them)."""
+        idx, v = self._per_robot("wind", wind, robots)
+        if robots is None:
+            self.quad.set_wind(v)
+            self.modules.set_wind(np.repeat(v, N_MODULES, axis=0))
+        else:
+            self.quad.set_wind(v, idx)
+            self.modules.set_wind(np.repeat(v, N_MODULES, axis=0), self.rows(idx))
+
+    def set_external_acceleration(self, accel, robots=None) -> None:
+        """An air-flow force given as the acceleration (m/s^2, world frame) it gives each body of
+        ``robots``: the docked body, and after the split each module (force = its mass x accel)."""
+        idx, a = self._per_robot("accel", accel, robots)
+        if robots is None:
+            self.quad.set_external_acceleration(a)
+            self.modules.set_external_acceleration(np.repeat(a, N_MODULES, axis=0))
+        else:
+            self.quad.set_external_acceleration(a, idx)
+            self.modules.set_external_acceleration(np.repeat(a, N_MODULES, axis=0), self.rows(idx))
 
     # ----------------------------------------------------------------- reset
     def reset_docked(self, robots, **state) -> None:

@@ -87,3 +87,22 @@ def quad_mixer_rows(qp) -> tuple[np.ndarray, np.ndarray]:
 
 def kinetic_energy(m, v, inertia_body, omega_body) -> float:
     return 0.5 * m * float(v @ v) + 0.5 * float(omega_body @ inertia_body @ omega_body)
+
+
+def ma_slots(action_type: str = "thrust_torque", n_la: int = 2, split_request: bool = False) -> dict:
+    """The documented observation layout of splitflyer_v0 (its docstring table), written out here
+    independently of the env's ``ObsLayout``: the Bicopter-v0 block (position error, velocity error,
+    look-ahead, thrust axis, gyro, yaw, action, baseline command), then the multi-agent entries."""
+    n_act = 2 if action_type == "motor" else 3
+    n_base = 3 if action_type in ("residual", "residual_acceleration") else 0
+    widths = [("pos", 3), ("vel", 3), ("la", 3 * n_la), ("z", 3), ("gyro", 3), ("yaw", 2), ("act", n_act),
+              ("base", n_base), ("a_ref", 3), ("p_ref", 3), ("x", 3), ("mode", 1), ("tts", 1)]
+    if split_request:
+        widths.append(("req", 1))
+    out, i = {}, 0
+    for name, w in widths:
+        out[name] = slice(i, i + w)
+        i += w
+    out["size"] = i
+    out["module_size"] = out["a_ref"].start  # the Bicopter-v0 observation's size
+    return out

@@ -25,8 +25,8 @@ def test_scenarios_and_envs_share_one_implementation():
     assert scenarios.LAB_DISTURBANCE is LAB_DISTURBANCE
     env = gym.make(BI, disturbance="lab")
     assert env.unwrapped.config.disturbance == LAB_DISTURBANCE
-    assert isinstance(env.unwrapped.core.disturbance, DisturbanceProcess)
-    assert gym.make(BI).unwrapped.core.disturbance is None  # off by default
+    assert isinstance(env.unwrapped.core.weather.disturbance, DisturbanceProcess)
+    assert gym.make(BI).unwrapped.core.weather.disturbance is None  # off by default
     assert PhysicsModel.parse("report") == PhysicsModel.paper().replace(ground_effect=True)  # the scenarios' model
 
 
@@ -145,7 +145,7 @@ def test_multiagent_env_feels_one_process_per_robot_through_the_split():
         out = []
         for _ in range(60):
             env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
-            a = core.disturbance.a[0].copy()
+            a = core.weather.disturbance.a[0].copy()
             if wl.docked[0]:
                 np.testing.assert_allclose(wl.quad.sim.external_force[0], wl.quad.sim.mass[0] * a, rtol=1e-15)
             else:

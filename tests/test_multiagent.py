@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _ma_oracle import ma_slots
 from pettingzoo.test import api_test, parallel_api_test, render_test
 
 from splitflyer_env import QuadParams, splitflyer_v0
@@ -140,22 +141,23 @@ def test_observation_meaning_and_mode():
     assert infos["bicopter_cw"]["mode"] == "docked"
     core = env.core
     x = env.world.quad.sim.state[0]
-    np.testing.assert_allclose(obs["bicopter_cw"][0:3], x[0:3] - np.array([0.0, 0.0, 1.0]), atol=1e-6)
-    np.testing.assert_allclose(obs["bicopter_cw"][29], 0.0)
-    np.testing.assert_allclose(obs["bicopter_cw"][30], 0.5, atol=1e-6)  # time to the split
+    S = ma_slots("residual")
+    np.testing.assert_allclose(obs["bicopter_cw"][S["pos"]], x[0:3] - np.array([0.0, 0.0, 1.0]), atol=1e-6)
+    np.testing.assert_allclose(obs["bicopter_cw"][S["mode"]], 0.0)
+    np.testing.assert_allclose(obs["bicopter_cw"][S["tts"]], 0.5, atol=1e-6)  # time to the split
     R = env.world.rotations()[0]
     for k, a in enumerate(AGENTS):
-        np.testing.assert_allclose(obs[a][18:21], R[k][:, 2], atol=1e-6)
-        np.testing.assert_allclose(obs[a][21:24], R[k][:, 0], atol=1e-6)
+        np.testing.assert_allclose(obs[a][S["z"]], R[k][:, 2], atol=1e-6)
+        np.testing.assert_allclose(obs[a][S["x"]], R[k][:, 0], atol=1e-6)
     # the CCW module is turned 90 deg about z: its x axis differs from the CW's
-    assert np.abs(obs["bicopter_cw"][21:24] - obs["bicopter_ccw"][21:24]).max() > 0.5
+    assert np.abs(obs["bicopter_cw"][S["x"]] - obs["bicopter_ccw"][S["x"]]).max() > 0.5
     for _ in range(60):
         obs, rew, term, trunc, infos = env.step(zeros(env))
-    assert infos["bicopter_cw"]["mode"] == "split" and obs["bicopter_cw"][29] == 1.0
+    assert infos["bicopter_cw"]["mode"] == "split" and obs["bicopter_cw"][S["mode"]] == 1.0
     xm = env.world.modules.sim.state
     ref = core.ref[0]
     for k, a in enumerate(AGENTS):
-        np.testing.assert_allclose(obs[a][0:3], xm[k, 0:3] - ref[k, 0:3], atol=1e-6)
+        np.testing.assert_allclose(obs[a][S["pos"]], xm[k, 0:3] - ref[k, 0:3], atol=1e-6)
         err = np.linalg.norm(xm[k, 0:3] - ref[k, 0:3])
         assert infos[a]["reward_tracking"] == pytest.approx(np.exp(-err / 0.2), rel=1e-9)
         assert rew[a] == pytest.approx(infos[a]["reward_tracking"] + infos[a]["reward_effort"]

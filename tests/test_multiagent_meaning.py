@@ -19,6 +19,7 @@ from _ma_oracle import (
     MODULE_ROT,
     attachment_offset,
     kinetic_energy,
+    ma_slots,
     midair_reference,
     module_dz,
     module_offset_vec,
@@ -141,15 +142,17 @@ def test_reward_terms_from_true_state(split, action_type):
 # ====================================================================== observations
 def test_observation_entries_without_noise():
     """Perfect sensors (no noise, no latency), midair split at 0.3 s, through the spread and the
-    move (4 s): per agent, 0-2 p - p_ref (docked: the quadcopter's CoM, split: its module's);
-    3-5 v_est - v_ref with v_est the 15 Hz low-pass of mocap differences (0 at reset; carried
-    over the split, then differencing the module's own CoM); 6-8 a_ref; 9-11 p_ref; 12-17 the
+    move (4 s): per agent, the Bicopter-v0 block: 0-2 p - p_ref (docked: the quadcopter's CoM,
+    split: its module's); 3-5 v_est - v_ref with v_est the 15 Hz low-pass of mocap differences (0
+    at reset; carried over the split, then differencing the module's own CoM); 6-11 the
     look-aheads p_ref(t + 0.25 / 0.5 s) - p_ref(t) of the agent's current reference (docked
-    they do not anticipate the split); 18-20 / 21-23 z / x axis of the module frame (the CCW
-    frame is the quad frame turned +90 deg about z: its x axis is the quad's y axis); 24-26 own
-    gyro in the module frame (a body rate of the last period); 27-28 sin / cos of its own fused
-    yaw (the module's x axis heading); 29 mode; 30 time to the split (0 once split); then the
-    previous clipped action."""
+    they do not anticipate the split); 12-14 z axis of the module frame; 15-17 own gyro in the
+    module frame (a body rate of the last period); 18-19 sin / cos of its own fused yaw (the
+    module's x axis heading); 20-22 the previous clipped action; 23-25 the baseline command;
+    then the multi-agent entries: 26-28 a_ref; 29-31 p_ref; 32-34 x axis of the module frame
+    (the CCW frame is the quad frame turned +90 deg about z: its x axis is the quad's y axis);
+    35 mode; 36 time to the split (0 once split)."""
+    S = ma_slots("residual")
     hp, sep, ts = np.array([0.1, 0.2, 1.0]), 0.8, 0.3
     env = make(split="midair", split_time=ts, action_type="residual", sensor_noise=False, hover_position=tuple(hp),
                separation=sep, episode_length=5.0)
@@ -182,28 +185,31 @@ def test_observation_entries_without_noise():
             v = vf[i].update(p) if k > 0 else np.zeros(3)
             ts_i = t_split if t_split is not None and t >= t_split else None
             p_r, v_r, a_r = midair_reference(t, ts_i, i, QP, hp, sep)
-            want = np.concatenate([p - p_r, v - v_r, a_r, p_r] + [midair_reference(t + la, ts_i, i, QP, hp, sep)[0] - p_r
-                                                                  for la in (0.25, 0.5)])
-            np.testing.assert_allclose(o[0:18], want, atol=3e-6, err_msg=f"step {k} {a}")
+            want = np.concatenate([p - p_r, v - v_r] + [midair_reference(t + la, ts_i, i, QP, hp, sep)[0] - p_r
+                                                        for la in (0.25, 0.5)])
+            np.testing.assert_allclose(o[0:12], want, atol=3e-6, err_msg=f"step {k} {a}")
+            np.testing.assert_allclose(o[S["a_ref"]], a_r, atol=3e-6, err_msg=f"step {k} {a}")
+            np.testing.assert_allclose(o[S["p_ref"]], p_r, atol=3e-6, err_msg=f"step {k} {a}")
             Rm, w = module_frame(env, i)
-            np.testing.assert_allclose(o[18:21], Rm[:, 2], atol=2e-6)
-            np.testing.assert_allclose(o[21:24], Rm[:, 0], atol=2e-6)
+            np.testing.assert_allclose(o[S["z"]], Rm[:, 2], atol=2e-6)
+            np.testing.assert_allclose(o[S["x"]], Rm[:, 0], atol=2e-6)
             slack = 2 * np.abs(w - prev_rates[i]) + 0.05 * np.linalg.norm(w) + 1e-3
-            assert np.all(np.abs(o[24:27] - w) <= slack), (k, a, o[24:27], w)
+            assert np.all(np.abs(o[S["gyro"]] - w) <= slack), (k, a, o[S["gyro"]], w)
             prev_rates[i] = w
-            assert o[27] ** 2 + o[28] ** 2 == pytest.approx(1.0, abs=1e-6)
+            sy, cy = o[S["yaw"]]
+            assert sy ** 2 + cy ** 2 == pytest.approx(1.0, abs=1e-6)
             heading = math.atan2(Rm[1, 0], Rm[0, 0])
-            assert abs(wrap(math.atan2(o[27], o[28]) - heading)) < 0.01 + 0.006 * abs(w[2]), (k, a)
+            assert abs(wrap(math.atan2(sy, cy) - heading)) < 0.01 + 0.006 * abs(w[2]), (k, a)
             split_now = not env.world.docked[0]
-            assert o[29] == (1.0 if split_now else 0.0)
-            assert o[30] == pytest.approx(0.0 if split_now else max(ts - t, 0.0), abs=1e-6)
-            np.testing.assert_array_equal(obs[a][31:34], np.clip(acts[a], -1, 1).astype(np.float32))
+            assert o[S["mode"]][0] == (1.0 if split_now else 0.0)
+            assert o[S["tts"]][0] == pytest.approx(0.0 if split_now else max(ts - t, 0.0), abs=1e-6)
+            np.testing.assert_array_equal(obs[a][S["act"]], np.clip(acts[a], -1, 1).astype(np.float32))
             spun += abs(w[2]) > 8.7
         if k == 0:
             # the CCW module's x axis is the quadcopter's y axis (the +90 deg turn), docked
             Rq = rot(body(env, 0)[2])
-            np.testing.assert_allclose(obs[AGENTS[1]][21:24], Rq[:, 1], atol=2e-6)
-            np.testing.assert_allclose(obs[AGENTS[0]][21:24], Rq[:, 0], atol=2e-6)
+            np.testing.assert_allclose(obs[AGENTS[1]][S["x"]], Rq[:, 1], atol=2e-6)
+            np.testing.assert_allclose(obs[AGENTS[0]][S["x"]], Rq[:, 0], atol=2e-6)
     assert t_split == pytest.approx(ts, abs=1e-12)
     assert spun > 100  # the yaw entries were checked on spinning modules too
 
@@ -220,7 +226,8 @@ def test_time_to_split_is_minus_one_when_none_is_scheduled():
                 obs, *_ = env.step(zeros(env))
             for a in AGENTS:
                 w = max(0.05 - k * DT, 0.0) if want is None else want
-                assert obs[a][30] == pytest.approx(w, abs=1e-6), (kw, k)
+                assert obs[a][ma_slots("thrust_torque", split_request=kw.get("split_on_request", False))["tts"]][0] \
+                    == pytest.approx(w, abs=1e-6), (kw, k)
 
 
 def _floor_rollout(seed, steps):
@@ -249,14 +256,16 @@ def test_observation_noise_matches_sensor_params():
     p = np.array([r[1] for r in roll])
     R = np.array([r[2] for r in roll])
     w = np.array([r[3] for r in roll])
-    np.testing.assert_array_equal(o[:, 0, 0:18], o[:, 1, 0:18])  # one mocap: identical position entries
-    np.testing.assert_array_equal(o[:, 0, 18:21], o[:, 1, 18:21])  # one z axis
-    dpos = o[:, 0, 0:3] + o[:, 0, 9:12] - p
+    S = ma_slots("motor")  # the ground schedule's env flies motor actions
+    np.testing.assert_array_equal(o[:, 0, 0:12], o[:, 1, 0:12])  # one mocap: identical position entries
+    np.testing.assert_array_equal(o[:, 0, S["p_ref"]], o[:, 1, S["p_ref"]])
+    np.testing.assert_array_equal(o[:, 0, S["z"]], o[:, 1, S["z"]])  # one z axis
+    dpos = o[:, 0, S["pos"]] + o[:, 0, S["p_ref"]] - p
     assert np.std(dpos) == pytest.approx(sp.mocap_pos_std, rel=0.12)
-    dz = o[:, 0, 18:20] - R[:, :2, 2]
+    dz = o[:, 0, S["z"]][:, :2] - R[:, :2, 2]
     assert np.std(dz) == pytest.approx(sp.mocap_att_std, rel=0.12)
     assert np.abs(w).max() < 1e-3
-    dg = [o[:, k, 24:27] - w @ MODULE_ROT[k] for k in range(2)]
+    dg = [o[:, k, S["gyro"]] - w @ MODULE_ROT[k] for k in range(2)]
     for k in range(2):
         assert np.std(dg[k] - dg[k].mean(0)) == pytest.approx(sp.gyro_std, rel=0.1)
     c = np.corrcoef((dg[0] - dg[0].mean(0)).ravel(), (dg[1] - dg[1].mean(0)).ravel())[0, 1]
@@ -264,7 +273,7 @@ def test_observation_noise_matches_sensor_params():
     biases = []
     for seed in range(1, 26):
         r = _floor_rollout(seed, 30)[10:]
-        biases.append([np.mean([x[0][k, 24:27] - MODULE_ROT[k].T @ x[3] for x in r], axis=0) for k in range(2)])
+        biases.append([np.mean([x[0][k, S["gyro"]] - MODULE_ROT[k].T @ x[3] for x in r], axis=0) for k in range(2)])
     b = np.array(biases)  # (episodes, 2 boards, 3)
     within = sp.gyro_std / math.sqrt(20)
     assert np.std(b) == pytest.approx(math.hypot(sp.gyro_bias_std, within), rel=0.25)
@@ -433,7 +442,7 @@ def test_residual_adds_to_the_observed_baseline():
                 obs, _ = env.reset(seed=0, options=options)
                 for _ in range(n_pre):
                     obs, *_ = env.step(zeros(env))
-                base = obs[AGENTS[me]][-3:].astype(float)
+                base = obs[AGENTS[me]][ma_slots("residual")["base"]].astype(float)
                 modes = tuple(int(sw.mode[0]) for sw in env.core.software)
                 f0 = motor_state(env)
                 acts = zeros(env)
@@ -458,7 +467,7 @@ def test_split_on_request_needs_both_agents():
     env = make(split="midair", split_on_request=True, action_type="thrust_torque", sensor_noise=False)
     assert env.action_space(AGENTS[0]).shape == (4,)
     obs, _ = env.reset(seed=0)
-    assert obs[AGENTS[0]][30] == -1.0
+    assert obs[AGENTS[0]][ma_slots(env.core.cfg.action_type)["tts"]][0] == -1.0
     req = lambda cw, ccw: {AGENTS[0]: np.array([0, 0, 0, cw]), AGENTS[1]: np.array([0, 0, 0, ccw])}  # noqa: E731
     for k, (cw, ccw) in enumerate([(1.0, -1.0), (-1.0, 0.7), (0.9, 0.0), (0.0, 0.0), (-0.5, -0.5)]):
         obs, _, _, _, info = env.step(req(cw, ccw))
@@ -713,13 +722,14 @@ def test_boards_carry_over_the_split():
     b = np.array([[0.05, -0.08, 0.03], [-0.06, 0.02, 0.07]])
     env.world.quad._bias[0] = b
     prev = [None, None]
+    G = ma_slots("motor")["gyro"]
     for k in range(1, 31):
         obs, *_ = env.step(zeros(env))
         for i, a in enumerate(AGENTS):
             _, wm = module_frame(env, i)
             if k >= 2:  # the sample is 5 ms old: within the period's change of the rates
                 slack = np.abs(wm - prev[i]) + 1e-3
-                assert np.all(np.abs(obs[a][24:27] - (wm + MODULE_ROT[i].T @ b[i])) <= slack), (k, a)
+                assert np.all(np.abs(obs[a][G] - (wm + MODULE_ROT[i].T @ b[i])) <= slack), (k, a)
             prev[i] = wm
     assert not env.world.docked[0]
 
@@ -750,7 +760,7 @@ def test_ground_schedule_places_modules_on_spinning_platforms():
         R = rot(x[i, 6:10])
         assert abs(wrap(math.atan2(R[1, 0], R[0, 0]) - (0.7 + i * math.pi / 2))) < 0.01
         np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-9)
-        np.testing.assert_allclose(obs[AGENTS[i]][9:11], x[i, 0:2], atol=1e-6)  # the reference starts there
+        np.testing.assert_allclose(obs[AGENTS[i]][ma_slots("motor")["p_ref"]][0:2], x[i, 0:2], atol=1e-6)  # the reference starts there
     for _ in range(80):
         env.step(off)
     x = env.world.modules.sim.state
@@ -825,7 +835,7 @@ def test_randomised_quantities_per_robot_on_every_body():
             assert wind[2] == 0.0
             np.testing.assert_array_equal(w.modules.sim.wind[2 * r:2 * r + 2], [wind, wind])
             d["wind_speed"].append(math.hypot(wind[0], wind[1]))
-            d["gust_std"].append(env.core.gust_std[r])
+            d["gust_std"].append(env.core.weather.gust_std[r])
             robot_mass.append(mm[WP_MASS])
     for name, (lo, hi) in DOC.items():
         if name == "mocap_latency":
@@ -892,7 +902,7 @@ def test_swarm_names_spacing_and_independence():
         assert env.possible_agents == names and sorted(obs) == sorted(names)
         for k in range(K):
             for m in ("cw", "ccw"):
-                np.testing.assert_allclose(obs[f"bicopter_{m}_{k}"][9:12], hp + [0, (k - 1) * spacing, 0], atol=1e-6)
+                np.testing.assert_allclose(obs[f"bicopter_{m}_{k}"][ma_slots(env.core.cfg.action_type)["p_ref"]], hp + [0, (k - 1) * spacing, 0], atol=1e-6)
         seq = []
         for _ in range(90):  # robot 0 falls 1.2 m and crashes at ~0.6 s
             acts = {a: (-np.ones(2) if (cut and a.endswith("_0")) else np.zeros(2)) for a in env.agents}
@@ -910,7 +920,7 @@ def test_swarm_names_spacing_and_independence():
     for k in range(K):
         for i, m in enumerate(("cw", "ccw")):
             want = hp + [(-0.25 if i == 0 else 0.25), (k - 1) * spacing, 0]
-            np.testing.assert_allclose(obs[f"bicopter_{m}_{k}"][9:12], want, atol=1e-6)
+            np.testing.assert_allclose(obs[f"bicopter_{m}_{k}"][ma_slots(env.core.cfg.action_type)["p_ref"]], want, atol=1e-6)
 
 
 def test_oracle_self_checks():

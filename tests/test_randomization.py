@@ -11,9 +11,9 @@ import pytest
 import splitflyer_env  # noqa: F401  (registers the envs)
 from splitflyer_env import BicopterParams, QuadParams, Simulator
 from splitflyer_env.envs.config import DomainRandomization
-from splitflyer_env.envs.episode import draw_randomization, randomized_module, randomized_vehicle
 from splitflyer_env.params import check_physical_inertia, scale_mass_distribution, second_moments
 from splitflyer_env.sim import quat_from_euler, quat_to_rot
+from splitflyer_env.task.episode import draw_randomization, randomized_module, randomized_vehicle
 
 N_DRAWS = 10_000
 

@@ -624,7 +624,7 @@ def test_randomised_quantities_within_their_ranges(vehicle, ranges):
         assert w[2] == 0.0
         draws["wind_speed"].append(math.hypot(w[0], w[1]))
         draws["wind_dir"].append(math.atan2(w[1], w[0]))
-        draws["gust_std"].append(u.core.gust_std[0])
+        draws["gust_std"].append(u.core.weather.gust_std[0])
     assert u.params == nominal  # the nominal parameters are untouched
     for name in ("mass", "torque_coeff", "motor_tau", "max_thrust"):
         assert_covers(draws[name], *dr[name], name)
@@ -775,7 +775,7 @@ def test_gust_std_per_episode_and_constant_wind_without_gusts():
     ratios = []
     for seed in range(6):
         w0, w = _gust_series(env, seed, 1500)
-        s = u.core.gust_std[0]
+        s = u.core.weather.gust_std[0]
         if s > 0.05:
             ratios.append(np.std(w[150:] - w0) / s)
     assert len(ratios) >= 3

@@ -268,6 +268,55 @@ class ModuleFlightSoftware:
                                  "reference (p_d, v_d, a_d)": ref, "yaw_d": yaw_d})
         return bad
 
+    @property
+    def all_worlds(self) -> np.ndarray:
+        """(N,) int64 indices of every world (do not write)."""
+        return self._all
+
+    def tick_rows(self, rows, pos, vel, rot, xi, gyro, ref, gyro_z=None, armed=None, placeholder: bool = True,
+                  cmd=None) -> np.ndarray | None:
+        """:meth:`tick_arrays` with the envs' defaults: the detector reads ``gyro[:, 0, 2]``
+        (``gyro_z`` None), yaw set point 0, ``armed`` None = all armed, no quad-frame rotation;
+        ``rows`` None = every world. Returns the (k,) placeholder mask (scratch) or None."""
+        rows = self._all if rows is None else rows
+        k = rows.shape[0]
+        return self.tick_arrays(rows, pos, vel, rot, xi, gyro, self._no_det if gyro_z is None else gyro_z, ref,
+                                self._yaw0, self._ones[:k] if armed is None else armed, self._no_body, placeholder,
+                                cmd)
+
+    def set_residual(self, du, worlds=None) -> None:
+        """The residual hook (:attr:`residual`) of the selected worlds := ``du`` ((4,) / (k, 4), or
+        (k, 3) for the bicopter law's (T, tau_x, tau_y)), held until set again."""
+        idx = slice(None) if worlds is None else world_index(worlds, self.num_worlds)
+        du = np.asarray(du, dtype=float)
+        self._f[idx, FW.F_RES:FW.F_RES + du.shape[-1]] = du
+
+    @staticmethod
+    def mean_last_command(a: ModuleFlightSoftware, b: ModuleFlightSoftware, out=None) -> np.ndarray:
+        """(N, 4) the mean of two softwares' (T, M) at their latest on-board tick (the quadcopter
+        residual env's observed baseline command; zeros after a reset)."""
+        out = np.empty((a.num_worlds, 4)) if out is None else out
+        FW.mean_last_command(a._f, b._f, a._all, out)
+        return out
+
+    @staticmethod
+    def quad_ground_ticks(a: ModuleFlightSoftware, b: ModuleFlightSoftware, rows, meas: Measurement, ref,
+                          out) -> np.ndarray | None:
+        """Both modules' ground ticks on the quadcopter body's own feedback ``meas`` (one row per
+        ``rows``; armed, yaw 0, non-finite rows replaced by placeholders), then ``out`` (k, 4) =
+        their :meth:`mean_last_command`; one compiled call. Returns the (k,) placeholder mask
+        (scratch) or None."""
+        rows = a._all if rows is None else rows
+        k = rows.shape[0]
+        bad = a._bad[:k]
+        fw = tuple(zip(a.firmware, b.firmware))
+        no_att = np.zeros((0, 2, 3, 3))  # the mocap rotation restarts the attitude estimates
+        err = FW.quad_ground_ticks(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, no_att,
+                                   np.ascontiguousarray(ref), bad, *fw, out)
+        if err >= 0:  # pragma: no cover - only non-finite references get here (the envs' are finite)
+            raise ValueError(f"non-finite reference in row {err % k}")
+        return None if err == -1 else bad
+
     def _raise(self, err: int, rows: np.ndarray, inputs: dict) -> None:
         code, j = divmod(err, rows.shape[0])
         if code == FW.ERR_SPIN:

@@ -4,8 +4,12 @@ Plain loops over worlds (numba). A single env step makes two calls into this mod
 map before the rig's control period, :func:`evaluate_observe` after its measurement), because at
 one world the cost of a step is dominated by call overhead, not arithmetic.
 
-``consts`` row (float64): the scalars ``C_*``, then from ``C_VEC`` ``a_hover`` (act_dim) and, for
-residual actions, ``tt_scale`` and ``tt_offset`` (act_dim each). ``ev`` row per world: the ``EV_*`` columns.
+The reward terms and the observation are the module task's (:func:`~splitflyer_env.task.terms.module_terms`,
+:func:`~splitflyer_env.task.observation.module_obs`), the same compiled functions the multi-agent
+env calls. ``consts`` row (float64): the scalars ``C_*``, then from ``C_VEC`` the task constants
+(:data:`~splitflyer_env.task.terms.TC_SIZE`) and, for residual actions, ``tt_offset`` and
+``tt_scale`` (the baseline command's observation units, base_dim each). ``ev`` row per world: the
+module task's term row (``EV_*`` = :mod:`splitflyer_env.task.terms` ``T_*``).
 """
 
 from __future__ import annotations
@@ -13,20 +17,41 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
+from ..task.observation import module_obs
+from ..task.terms import (
+    T_ARENA,
+    T_CRASH,
+    T_EFFORT,
+    T_FLIP,
+    T_NONFINITE,
+    T_POS_ERR,
+    T_REWARD,
+    T_SIZE,
+    T_TERM,
+    T_TILT,
+    T_TIME,
+    T_TRACK,
+    T_TRUNC,
+    TC_SIZE,
+    module_terms,
+)
 
 _jit = jit()
 
-# ev columns (N, EV_SIZE): reward, its terms, diagnostics, flags (0/1)
-(EV_REWARD, EV_TRACK, EV_EFFORT, EV_TILT, EV_POS_ERR, EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE, EV_TERM,
- EV_TRUNC, EV_TIME) = range(12)
-EV_SIZE = 12
+# ev columns (N, EV_SIZE): the module task's term row
+EV_REWARD, EV_TRACK, EV_EFFORT, EV_TILT, EV_POS_ERR = T_REWARD, T_TRACK, T_EFFORT, T_TILT, T_POS_ERR
+EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE, EV_TERM, EV_TRUNC, EV_TIME = (T_CRASH, T_ARENA, T_FLIP, T_NONFINITE, T_TERM,
+                                                                         T_TRUNC, T_TIME)
+EV_SIZE = T_SIZE
 # consts scalars
-C_TRACK_SCALE, C_EFFORT_W, C_TILT_W, C_ARENA_X, C_ARENA_Y, C_ARENA_Z, C_COS_TILT, C_MAX_STEPS, C_ACT_DIM, C_DT = range(10)
-C_VEC = 10
+C_MAX_STEPS, C_ACT_DIM, C_DT = range(3)
+C_VEC = 3
+C_TASK = C_VEC  # the task constants row (TC_SIZE)
+C_BASE = C_TASK + TC_SIZE  # tt_offset (base_dim), then tt_scale (base_dim)
 
 
-def consts_size(act_dim: int, base_dim: int) -> int:
-    return C_VEC + act_dim + 2 * base_dim
+def consts_size(base_dim: int) -> int:
+    return C_BASE + 2 * base_dim
 
 
 @_jit
@@ -97,79 +122,19 @@ def lookup_reference(table, step, la_steps, ref, ref_la):
 
 @_jit
 def _evaluate(w, state, crashed, nonfinite, ref, a, consts, step, ev):
-    m = a.shape[1]
-    x = state[w]
-    ex = x[0] - ref[w, 0]
-    ey = x[1] - ref[w, 1]
-    ez = x[2] - ref[w, 2]
-    dist = math.sqrt(ex * ex + ey * ey + ez * ez)
-    eff = 0.0
-    for i in range(m):
-        d = a[w, i] - consts[C_VEC + i]
-        eff += d * d
-    eff /= m
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    zz = 1.0 - 2.0 * (qx * qx + qy * qy) / (qw * qw + qx * qx + qy * qy + qz * qz)  # z_b . e_3
-    track = math.exp(-dist / consts[C_TRACK_SCALE])
-    effort = -consts[C_EFFORT_W] * eff
-    tilt = -consts[C_TILT_W] * (1.0 - zz)
-    bad = nonfinite[w]
-    crash = crashed[w] > 0.0
-    arena = (abs(x[0]) > consts[C_ARENA_X]) or (abs(x[1]) > consts[C_ARENA_Y]) or (x[2] > consts[C_ARENA_Z])
-    flip = zz < consts[C_COS_TILT]
-    if bad:
-        track = 0.0
-        effort = 0.0
-        tilt = 0.0
     o = ev[w]
-    o[EV_TRACK] = track
-    o[EV_EFFORT] = effort
-    o[EV_TILT] = tilt
-    o[EV_REWARD] = track + effort + tilt
-    o[EV_POS_ERR] = dist
-    o[EV_CRASH] = 1.0 if crash else 0.0
-    o[EV_ARENA] = 1.0 if arena else 0.0
-    o[EV_FLIP] = 1.0 if flip else 0.0
-    o[EV_NONFINITE] = 1.0 if bad else 0.0
-    o[EV_TERM] = 1.0 if (crash or arena or flip or bad) else 0.0
+    tc = consts[C_TASK:C_TASK + TC_SIZE]
+    term = module_terms(state[w], ref[w], a[w], a.shape[1], crashed[w] > 0.0, nonfinite[w], tc, o)
+    o[EV_TERM] = 1.0 if term else 0.0
     o[EV_TRUNC] = 1.0 if step[w] >= consts[C_MAX_STEPS] else 0.0
     o[EV_TIME] = step[w] * consts[C_DT]
 
 
 @_jit
 def _observe(w, j, pos, vel, rot, gyro, psi, ref, ref_la, a, base_u, consts, obs):
-    n_la = ref_la.shape[1]
-    m = a.shape[1]
     mb = base_u.shape[1]
-    n_imu = gyro.shape[1]
-    o = obs[j]
-    for i in range(3):
-        o[i] = pos[w, i] - ref[w, i]
-        o[3 + i] = vel[w, i] - ref[w, 3 + i]
-    k = 6
-    for la in range(n_la):
-        for i in range(3):
-            o[k + i] = ref_la[w, la, i] - ref[w, i]
-        k += 3
-    for i in range(3):
-        o[k + i] = rot[w, i, 2]
-    k += 3
-    for i in range(3):
-        s = 0.0
-        for b in range(n_imu):
-            s += gyro[w, b, i]
-        o[k + i] = s / n_imu
-    k += 3
-    o[k] = math.sin(psi[w])
-    o[k + 1] = math.cos(psi[w])
-    k += 2
-    for i in range(m):
-        o[k + i] = a[w, i]
-    k += m
-    sc = C_VEC + m
-    off = C_VEC + m + mb
-    for i in range(mb):
-        o[k + i] = (base_u[w, i] - consts[off + i]) / consts[sc + i]
+    module_obs(obs[j], pos[w], vel[w], rot[w], gyro[w], psi[w], ref[w], ref_la[w], a[w], a.shape[1], base_u[w],
+               consts[C_BASE:C_BASE + mb], consts[C_BASE + mb:C_BASE + 2 * mb])
 
 
 @_jit

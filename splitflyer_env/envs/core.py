@@ -17,7 +17,7 @@ Per-step order (every mode)::
 Randomness is per world: world w's reset draws come from the ``numpy.random.Generator`` passed
 for it (the single env's ``np_random``; the vector env's world-w generator), in a fixed order
 (random reference, start state, domain randomisation, two stream keys), and its sensor noise and
-gusts from streams keyed by those draws (:mod:`splitflyer_env.envs._rng`). So world w of a batch
+gusts from streams keyed by those draws (:mod:`splitflyer_env.task._rng`). So world w of a batch
 evolves exactly as a single env given the same generator.
 """
 
@@ -30,15 +30,19 @@ import numpy as np
 from .. import dynamics
 from .._snapshot import capture, restore
 from ..controllers import firmware as FW
-from ..disturbance import DisturbanceProcess
+from ..controllers.stack import ModuleFlightSoftware, _default_map
 from ..params import BicopterParams, QuadParams
 from ..rig import FlightRig, Measurement
 from ..sensors import SensorParams
 from ..sim import NonFiniteStateError, quat_from_euler
+from ..task import episode
+from ..task._rng import PerWorldNormal
+from ..task.observation import ObsLayout
+from ..task.options import parse_reset_options
+from ..task.terms import TC_SIZE, task_constants
+from ..task.weather import Weather
 from ..trajectories import make_trajectory
 from . import _kernels as K
-from . import episode
-from ._rng import PerWorldNormal, gust_step
 from .config import (
     BASELINE_ACTION_TYPES,
     RESET_ARGS,
@@ -48,9 +52,7 @@ from .config import (
     _reference_starts,
     _start_box,
     check_in_arena,
-    check_known,
     check_max_tilt,
-    check_options_type,
     check_start_pose,
 )
 
@@ -251,45 +253,31 @@ class FlightTaskCore:
         self._ref_cmd = np.zeros((n, 9 if self.residual_acceleration else 0))  # its reference with a_d shifted
 
         # ----------------------------------------------------------- observation / evaluation
-        self.obs_dim = 6 + 3 * n_la + 3 + 3 + 2 + self.act_dim + self.base_u.shape[1]
+        self.layout = ObsLayout(n_la, self.act_dim, self.base_u.shape[1])  # the module block alone
+        self.obs_dim = self.layout.size
         self.obs = np.zeros((n, self.obs_dim), dtype=np.float32)
         self.ev = np.zeros((n, K.EV_SIZE))
         self.nonfinite = np.zeros(n, dtype=bool)
         self.step_count = np.zeros(n, dtype=np.int64)
         m = self.act_dim
         mb = self.base_u.shape[1]
-        c = np.zeros(K.consts_size(m, mb))
-        c[K.C_TRACK_SCALE] = cfg.tracking_scale
-        c[K.C_EFFORT_W] = cfg.effort_weight
-        c[K.C_TILT_W] = cfg.tilt_weight
-        c[K.C_ARENA_X], c[K.C_ARENA_Y], c[K.C_ARENA_Z] = cfg.arena
-        c[K.C_COS_TILT] = math.cos(cfg.max_tilt)
+        c = np.zeros(K.consts_size(mb))
         c[K.C_MAX_STEPS] = self.max_steps
         c[K.C_ACT_DIM] = m
         c[K.C_DT] = self.dt
-        c[K.C_VEC : K.C_VEC + m] = self.a_hover
-        c[K.C_VEC + m : K.C_VEC + m + mb] = tt_scale[:mb]
-        c[K.C_VEC + m + mb : K.C_VEC + m + 2 * mb] = tt_offset[:mb]
+        c[K.C_TASK:K.C_TASK + TC_SIZE] = task_constants(cfg)
+        c[K.C_BASE:K.C_BASE + mb] = tt_offset[:mb]
+        c[K.C_BASE + mb:K.C_BASE + 2 * mb] = tt_scale[:mb]
         self.consts = c
         self._no_table = np.zeros((0, 9))
         # crash flags: a view of the simulator's latched diagnostics (read each step without a copy)
-        diag = getattr(self.sim, "_diag", None)
-        self._crashed_view = diag[:, dynamics.DG_CRASHED] if diag is not None else None
+        self._crashed_view = self.sim.crash_flags
         self.start_names = [cfg.start] * n
 
         # ----------------------------------------------------------- disturbances / randomisation
         self.dr = dr
-        self.wind_const = np.zeros((n, 3))
-        self.gust = np.zeros((n, 3))
-        self.gust_std = np.zeros(n)
-        self.gust_state = np.zeros(n, dtype=np.uint64)
-        self._gust_decay = math.exp(-self.dt / dr.gust_tau) if dr is not None else 0.0
-        self._gusts = dr is not None and dr.gust_std[1] > 0
-        # the report's lab air-flow force (splitflyer_env.disturbance), from its own per-world streams
-        self.disturbance = None
-        if cfg.disturbance.active:
-            self.disturbance_noise = PerWorldNormal(n)
-            self.disturbance = DisturbanceProcess(cfg.disturbance, n, self.disturbance_noise, self.dt)
+        # wind, gusts and the report's lab air-flow force (one air volume per world)
+        self.weather = Weather(dr, cfg.disturbance, n, self.dt)
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
 
@@ -326,8 +314,7 @@ class FlightTaskCore:
         k = len(idx)
         if k == 0:
             return
-        options = check_options_type(options)
-        check_known("reset options", options, RESET_OPTIONS)
+        options = parse_reset_options(options, RESET_OPTIONS, unknown="raise")
         mix = self.cfg.start_mix
         if mix and "start" not in options:
             # a start mixture: each world draws its start kind (from its own rng, first), then the
@@ -367,7 +354,8 @@ class FlightTaskCore:
             pos[j], vel[j], rpy[j], rates[j] = episode.draw_start(rng, start, p0[j], self.params)
             drs.append(episode.draw_randomization(self.dr, rng) if self.dr is not None else None)
             keys[j] = rng.integers(0, 2**63, size=2, dtype=np.int64).astype(np.uint64)
-        if self.disturbance is not None:  # drawn after the others: with the disturbance off nothing changes
+        dkeys = None
+        if self.weather.disturbance is not None:  # drawn after the others: with the disturbance off nothing changes
             dkeys = np.array([rng.integers(0, 2**63, dtype=np.int64) for rng in rngs]).astype(np.uint64)
         self._apply_overrides(options, idx, pos, vel, rpy, rates, start)
         on_platform = start == "launch_platform"
@@ -381,17 +369,13 @@ class FlightTaskCore:
         for j, w in enumerate(idx):
             self._apply_randomization(int(w), drs[j])
         self.noise.seed_worlds(idx, keys[:, 0])
-        self.gust_state[idx] = keys[:, 1]
-        if self.disturbance is not None:
-            self.disturbance_noise.seed_worlds(idx, dkeys)
-            self.disturbance.restart(idx, self.disturbance_noise.normals(idx, (3,)))
+        self.weather.restart(idx, keys[:, 1], dkeys)
         with self.noise.resetting(idx):
             self.rig.reset(
                 idx, position=pos, velocity=vel, quaternion=quat, body_rates=rates, thrusts=thrusts,
                 on_platform=on_platform, platform_target=rates[:, 2] if on_platform else 0.0,
             )
-        self.sim.wind[idx] = self.wind_const[idx]
-        self.gust[idx] = 0.0
+        self.rig.set_wind(self.weather.wind_const[idx], idx)
         self.step_count[idx] = 0
         self.action[idx] = self.a_idle if on_platform else self.a_hover
         self.nonfinite[idx] = False
@@ -446,14 +430,12 @@ class FlightTaskCore:
     def _apply_randomization(self, w: int, d: dict | None) -> None:
         if d is None:
             return
-        wp = episode.randomized_vehicle(self.params, d)
-        self.sim.set_params(wp, [w])
+        wp, ws = episode.randomized_episode(self.params, self.cfg.sensors, d)
+        self.rig.set_params(wp, [w])
         self.world_params[w] = wp
-        ws = episode.randomized_sensors(self.cfg.sensors, d)
         self.rig.set_sensor_params(ws, [w])
         self.world_sensors[w] = ws
-        self.wind_const[w] = episode.constant_wind(d)
-        self.gust_std[w] = d["gust_std"]
+        self.weather.set_draw(w, d)
 
     # ================================================================= stepping
     def act(self, actions: np.ndarray) -> None:
@@ -484,8 +466,9 @@ class FlightTaskCore:
             self._run_baseline(self._held, ref=r)
             if not self.is_quad:
                 self.u[:] = self.base_u
-        if self.disturbance is not None:  # held over the control period, as in the paper scenarios
-            np.multiply(self.sim.mass[:, None], self.disturbance.step(), out=self.sim.external_force)
+        accel = self.weather.step_disturbance()
+        if accel is not None:  # held over the control period, as in the paper scenarios
+            self.rig.set_external_acceleration(accel)
         try:
             if self.action_type == MOTOR:
                 self.rig.step_motors(self.u)
@@ -501,8 +484,9 @@ class FlightTaskCore:
         except NonFiniteStateError as err:
             # those worlds are frozen at their last finite state; they terminate this step
             self.nonfinite[err.worlds] = True
-        if self._gusts:
-            gust_step(self.gust_state, self.wind_const, self.gust, self.gust_std, self._gust_decay, self.sim.wind)
+        wind = self.weather.step_gusts()
+        if wind is not None:
+            self.rig.set_wind(wind)
         self._ref_stale = True
 
     def _update_reference(self) -> None:
@@ -519,8 +503,7 @@ class FlightTaskCore:
         self._ref_stale = False
 
     def _crashed(self) -> np.ndarray:
-        c = self._crashed_view
-        return c if c is not None else self.sim.crashed.astype(float)
+        return self._crashed_view
 
     @property
     def terminated(self) -> np.ndarray:
@@ -636,8 +619,6 @@ class _BicopterResidualBaseline:
     compiled torque generation of the same law."""
 
     def __init__(self, params: BicopterParams, num_worlds: int, rates, gains):
-        from ..controllers.stack import ModuleFlightSoftware
-
         self.software = ModuleFlightSoftware(params, num_worlds, bicopter_gains=gains, control_hz=rates.control_hz,
                                              onboard_hz=rates.onboard_hz, mode="bicopter", spin_check_rate=math.inf)
 
@@ -650,10 +631,10 @@ class _BicopterResidualBaseline:
         returns the (k,) mask of non-finite measurement rows (placeholders, see ``_run_baseline``)
         or None."""
         sw = self.software
-        rows = sw._all if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
+        rows = sw.all_worlds if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
         cmd = base_u if worlds is None else np.empty((rows.shape[0], 3))
-        bad = sw.tick_arrays(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, sw._no_det,
-                             np.ascontiguousarray(ref), sw._yaw0, sw._ones[:rows.shape[0]], sw._no_body, True, cmd)
+        bad = sw.tick_rows(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro,
+                           np.ascontiguousarray(ref), placeholder=True, cmd=cmd)
         if worlds is not None:
             base_u[worlds] = cmd
         return bad
@@ -673,18 +654,15 @@ class _QuadResidualBaseline:
     """
 
     # the kernels' argument tuples: views of the modules' own arrays (rebuilt with the object, not copied)
-    _STATE_CONSTANTS = ("_fw", "_boards", "_no_att")
+    _STATE_CONSTANTS = ("_fw", "_boards")
 
     def __init__(self, params: QuadParams, num_worlds: int, rates, gains):
-        from ..controllers.stack import ModuleFlightSoftware, _default_map
-
         self.params = params
         self.modules = tuple(ModuleFlightSoftware(m, num_worlds, quad_params=params, quad_gains=gains,
                                                   control_hz=rates.control_hz, onboard_hz=rates.onboard_hz, mode="quad")
                              for m in (params.cw, params.ccw))
         self._fw = tuple(zip(*(m.firmware for m in self.modules)))
         self._boards = _default_map(num_worlds, 2)  # board k runs module k's software on world w
-        self._no_att = np.zeros((0, 2, 3, 3))  # the mocap rotation restarts the attitude estimates
 
     def reset(self, worlds) -> None:
         for m in self.modules:
@@ -692,32 +670,24 @@ class _QuadResidualBaseline:
 
     @property
     def last(self) -> np.ndarray:
-        a, b = self.modules
-        out = np.empty((a.num_worlds, 4))
-        FW.mean_last_command(a._f, b._f, a._all, out)
-        return out
+        return ModuleFlightSoftware.mean_last_command(*self.modules)
 
     def tick(self, meas: Measurement, ref: np.ndarray, worlds, base_u: np.ndarray) -> np.ndarray | None:
         """Both boards' ground ticks on the ground station's feedback of the quadcopter body (its
         own frame); ``base_u`` rows: :attr:`last`; returns the (k,) non-finite row mask or None."""
-        a = self.modules[0]
-        rows = a._all if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
-        k = rows.shape[0]
-        bad = a._bad[:k]
-        out = base_u if worlds is None else np.empty((k, 4))
-        # both modules' ground ticks (ModuleFlightSoftware.tick_arrays with body_view = meas, armed, yaw 0,
-        # placeholders) and the mean last command, in one compiled call
-        err = FW.quad_ground_ticks(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, self._no_att,
-                                   np.ascontiguousarray(ref), bad, *self._fw, out)
-        if err >= 0:  # pragma: no cover - only non-finite references get here (the env's are finite)
-            raise ValueError(f"non-finite reference in row {err % k}")
+        a, b = self.modules
+        rows = a.all_worlds if worlds is None else np.ascontiguousarray(worlds, dtype=np.int64)
+        out = base_u if worlds is None else np.empty((rows.shape[0], 4))
+        # both modules' ground ticks (body_view = meas, armed, yaw 0, placeholders) and the mean last
+        # command, in one compiled call
+        bad = ModuleFlightSoftware.quad_ground_ticks(a, b, rows, meas, ref, out)
         if worlds is not None:
             base_u[worlds] = out
-        return None if err == -1 else bad
+        return bad
 
     def step(self, rig, du: np.ndarray) -> None:
         """One control period of ``rig`` with both boards' attitude loops compiled on board and
         the residual ``du`` (N, 4) held."""
         for m in self.modules:
-            m._f[:, FW.F_RES:FW.F_RES + 4] = du
+            m.set_residual(du)
         rig.step_compiled(FW.firmware_period, *self._fw, *self._boards)  # ModuleFlightSoftware.step_boards, prepared

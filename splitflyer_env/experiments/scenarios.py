@@ -146,7 +146,6 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
     t_start = np.broadcast_to(np.asarray(t_start, dtype=float), (n,))
     t_end = np.broadcast_to(np.asarray(t_end, dtype=float), (n,))
     dist = _DisturbanceProcess(disturbance, n, rng, dt)
-    mass = rig.sim.mass
     rest_z = _rest_height(rig.params)
     buf = {k: [] for k in ("position", "velocity", "reference", "xi", "xi_d", "xi_filtered", "xi_tilde",
                            "torque_active", "yaw_rate", "mode", "armed", "thrust")}
@@ -166,7 +165,7 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
         sink = np.clip(t - t_end, 0.0, None) * LAND_SINK_RATE
         p_d[:, 2] -= sink
         v_d[:, 2] -= np.where(t >= t_end, LAND_SINK_RATE, 0.0)
-        rig.sim.external_force[:] = mass[:, None] * dist.step()
+        rig.set_external_acceleration(dist.step())
         buf["reference"].append(p_d)
         buf["position"].append(rig.sim.position.copy())
         buf["velocity"].append(rig.sim.velocity.copy())

@@ -15,19 +15,27 @@ import numba as nb
 import numpy as np
 
 from .._jit import jit
-from ..dynamics import PARALLEL_MIN_WORLDS, _clone, _rot
+from ..dynamics import PARALLEL_MIN_WORLDS, _clone
+from ..task.observation import module_obs
+from ..task.terms import (
+    T_COLLISION,
+    T_NONFINITE,
+    T_REWARD,
+    T_SIZE,
+    T_TERM,
+    T_TIME,
+    T_TRUNC,
+    module_terms,
+)
 
 _jit = jit()
 
 NEVER, GROUND, MIDAIR, START_SPLIT = 0, 1, 2, 3
-MOTOR, THRUST_TORQUE, RESIDUAL = 0, 1, 2
-(C_DT, C_SCHEDULE, C_PREROLL, C_SINK, C_SETTLE, C_MOVE, C_TRACK, C_EFFORT_W, C_TILT_W, C_AX, C_AY, C_AZ,
- C_COS_TILT, C_MAX_STEPS, C_EFF_DIM, C_TH_QUAD, C_TH_MOD, C_TAU_DOCKED, C_TAU_SPLIT, C_ACTION, C_RES_SCALE,
- C_F_QUAD, C_F_MOD, C_REQ, C_TTS_NONE, C_SPREAD) = range(26)
-C_SIZE = 26
-# per-agent terms (R, 2, T_SIZE)
-T_TRACK, T_EFFORT, T_TILT, T_REWARD, T_ERR, T_CRASH, T_ARENA, T_FLIP, T_COLL, T_NONFINITE, T_TERM, T_TRUNC = range(12)
-T_SIZE = 12
+MOTOR, THRUST_TORQUE, RESIDUAL, RESIDUAL_ACCELERATION = 0, 1, 2, 3
+(C_DT, C_SCHEDULE, C_PREROLL, C_SINK, C_SETTLE, C_MOVE, C_MAX_STEPS, C_EFF_DIM, C_TH_QUAD, C_TH_MOD, C_TAU_DOCKED,
+ C_TAU_SPLIT, C_ACTION, C_RES_SCALE, C_F_QUAD, C_F_MOD, C_REQ, C_TTS_NONE, C_SPREAD) = range(19)
+C_SIZE = 19
+# per-agent terms (R, 2, T_SIZE): the module task's term row (splitflyer_env.task.terms)
 
 
 @_jit
@@ -131,6 +139,13 @@ def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
                 continue
             T_h = cs[C_TH_QUAD] if dock else cs[C_TH_MOD]
             ts = cs[C_TAU_DOCKED] if dock else cs[C_TAU_SPLIT]
+            if kind == RESIDUAL_ACCELERATION:
+                # the residual is an acceleration on the position loop (MultiAgentTaskCore.act): no
+                # command-level residual
+                thrust[r, k] = 0.0
+                tau[r, k, 0] = 0.0
+                tau[r, k, 1] = 0.0
+                continue
             if kind == RESIDUAL:
                 sc = cs[C_RES_SCALE]
                 thrust[r, k] = sc * T_h * a_out[r, k, 0]
@@ -157,13 +172,15 @@ def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
                 motors[r, k, 1] = 0.0
 
 
-def _evaluate_impl(steps, docked, alive, xq, xm, ref, a, crashed_q, crashed_m, nonfinite, collision, done, cs, terms):
+def _evaluate_impl(steps, docked, alive, xq, xm, ref, a, crashed_q, crashed_m, nonfinite, collision, done, cs, tc,
+                   terms):
     """Reward terms and flags (``terms`` (R, 2, T_SIZE)) of every agent from the true state of the
-    body its module is on (``xq`` (R, 17) quadcopters, ``xm`` (2R, 15) modules)."""
+    body its module is on (``xq`` (R, 17) quadcopters, ``xm`` (2R, 15) modules): the module task's
+    :func:`~splitflyer_env.task.terms.module_terms` (task constants ``tc``), then the collision
+    flag, one end for both agents of a docked body, the time limit, and done agents inert."""
     R = xq.shape[0]
     eff_dim = int(cs[C_EFF_DIM])
     for r in nb.prange(R):
-        Rm = np.empty((3, 3))
         dock = docked[r] != 0
         for k in range(2):
             o = terms[r, k]
@@ -173,29 +190,11 @@ def _evaluate_impl(steps, docked, alive, xq, xm, ref, a, crashed_q, crashed_m, n
             else:
                 x = xm[2 * r + k]
                 crash = crashed_m[2 * r + k] != 0 and alive[r, k] != 0
-            _rot(x[6], x[7], x[8], x[9], Rm)
-            zz = Rm[2, 2]  # the module frame's z axis is the body's (modules turn only about z)
-            ex, ey, ez = x[0] - ref[r, k, 0], x[1] - ref[r, k, 1], x[2] - ref[r, k, 2]
-            err = math.sqrt(ex * ex + ey * ey + ez * ez)
-            eff = 0.0
-            for i in range(eff_dim):
-                eff += a[r, k, i] * a[r, k, i]
-            eff /= eff_dim
-            track = math.exp(-err / cs[C_TRACK])
-            effort = -cs[C_EFFORT_W] * eff
-            tilt = -cs[C_TILT_W] * (1.0 - zz)
-            bad = nonfinite[r, k] != 0
-            if bad:
-                track = effort = tilt = 0.0
-            arena = abs(x[0]) > cs[C_AX] or abs(x[1]) > cs[C_AY] or x[2] > cs[C_AZ]
-            flip = zz < cs[C_COS_TILT]
-            o[T_TRACK], o[T_EFFORT], o[T_TILT], o[T_ERR] = track, effort, tilt, err
-            o[T_CRASH] = 1.0 if crash else 0.0
-            o[T_ARENA] = 1.0 if arena else 0.0
-            o[T_FLIP] = 1.0 if flip else 0.0
-            o[T_COLL] = 1.0 if collision[r, k] else 0.0
-            o[T_NONFINITE] = 1.0 if bad else 0.0
-            o[T_TERM] = 1.0 if (crash or arena or flip or bad or collision[r, k]) else 0.0
+            # the module frame's z axis is the body's (modules turn only about z)
+            term = module_terms(x, ref[r, k], a[r, k], eff_dim, crash, nonfinite[r, k] != 0, tc, o)
+            o[T_COLLISION] = 1.0 if collision[r, k] else 0.0
+            o[T_TERM] = 1.0 if (term or collision[r, k]) else 0.0
+            o[T_TIME] = steps[r] * cs[C_DT]
         if dock:
             # one body: both agents end together
             t = max(terms[r, 0, T_TERM], terms[r, 1, T_TERM])
@@ -209,21 +208,31 @@ def _evaluate_impl(steps, docked, alive, xq, xm, ref, a, crashed_q, crashed_m, n
                 o[T_REWARD] = 0.0
                 continue
             o[T_TRUNC] = 1.0 if (steps[r] >= cs[C_MAX_STEPS] and o[T_TERM] == 0.0) else 0.0
-            o[T_REWARD] = 0.0 if o[T_NONFINITE] > 0.0 else o[T_TRACK] + o[T_EFFORT] + o[T_TILT]
+            if o[T_NONFINITE] > 0.0:
+                o[T_REWARD] = 0.0
 
 
 def _observe_impl(rows, steps, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, la_steps, cs,
-                  pos, vel, rot, gyro, psi, a, base, silent, ref, obs):
-    """Observation (layout in splitflyer_v0) of every agent of robots ``rows``; ``pos``, ``vel``
-    (R, 2, 3), ``rot`` (R, 2, 3, 3), ``gyro`` (R, 2, 3), ``psi`` (R, 2): each module's view;
-    ``silent`` (R, 2): agents done before this step (observation 0); writes ``ref`` (R, 2, 9)."""
+                  pos, vel, rot, gyro, psi, a, n_act, base, base_norm, silent, ref, obs):
+    """Observation of every agent of robots ``rows`` (layout: the module task's
+    :class:`~splitflyer_env.task.observation.ObsLayout` with the multi-agent extras): the module
+    block by :func:`~splitflyer_env.task.observation.module_obs` (the ``Bicopter-v0`` observation
+    of a split module), then reference acceleration, reference position, the module frame's x
+    axis, mode, time to the split and (split_on_request) the previous request channel.
+
+    ``pos``, ``vel`` (R, 2, 3), ``rot`` (R, 2, 3, 3), ``gyro`` (R, 2, 3), ``psi`` (R, 2): each
+    module's view; ``a`` (R, 2, A) the previous actions, ``n_act`` of them the action type's
+    channels; ``base`` (R, 2, B) the baseline's raw command (T, tau) with ``base_norm`` (2, 2, B)
+    its (offset, scale) docked (row 0) and split (row 1); ``silent`` (R, 2): agents done before
+    this step (observation 0); writes ``ref`` (R, 2, 9)."""
     n_la = la_steps.shape[0]
     A = a.shape[2]
-    n_base = base.shape[2]
     for j in nb.prange(rows.shape[0]):
         la_ref = np.empty(9)
+        la_pos = np.empty((n_la, 3))
         r = rows[j]
         dock = docked[r] != 0
+        mode = 0 if dock else 1
         for k in range(2):
             rf = ref[r, k]
             reference_at(r, k, steps[r], dock, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, rf)
@@ -232,36 +241,26 @@ def _observe_impl(rows, steps, docked, split_at, split_done, hover, goal, dz, qu
                 for i in range(o.shape[0]):
                     o[i] = 0.0
                 continue
-            for i in range(3):
-                o[i] = pos[r, k, i] - rf[i]
-                o[3 + i] = vel[r, k, i] - rf[3 + i]
-                o[6 + i] = rf[6 + i]
-                o[9 + i] = rf[i]
-            c = 12
             for m in range(n_la):
                 reference_at(r, k, steps[r] + la_steps[m], dock, split_at, split_done, hover, goal, dz, quad_tab,
                              mod_tab, cs, la_ref)
                 for i in range(3):
-                    o[c + i] = la_ref[i] - rf[i]
-                c += 3
+                    la_pos[m, i] = la_ref[i]
+            c = module_obs(o, pos[r, k], vel[r, k], rot[r, k], gyro[r, k:k + 1], psi[r, k], rf, la_pos, a[r, k], n_act,
+                           base[r, k], base_norm[mode, 0], base_norm[mode, 1])
             for i in range(3):
-                o[c + i] = rot[r, k, i, 2]
-                o[c + 3 + i] = rot[r, k, i, 0]
-                o[c + 6 + i] = gyro[r, k, i]
-            o[c + 9] = math.sin(psi[r, k])
-            o[c + 10] = math.cos(psi[r, k])
-            o[c + 11] = 0.0 if dock else 1.0
+                o[c + i] = rf[6 + i]
+                o[c + 3 + i] = rf[i]
+                o[c + 6 + i] = rot[r, k, i, 0]
+            o[c + 9] = 0.0 if dock else 1.0
             t = steps[r] * cs[C_DT]
             if dock and math.isfinite(split_at[r]):
-                o[c + 12] = max(split_at[r] - t, 0.0)
+                o[c + 10] = max(split_at[r] - t, 0.0)
             else:
-                o[c + 12] = cs[C_TTS_NONE] if dock else 0.0
-            c += 13
-            for i in range(A):
-                o[c + i] = a[r, k, i]
-            c += A
-            for i in range(n_base):
-                o[c + i] = base[r, k, i]
+                o[c + 10] = cs[C_TTS_NONE] if dock else 0.0
+            c += 11
+            for i in range(n_act, A):
+                o[c + i - n_act] = a[r, k, i]
 
 
 def _builds(impl, name):

@@ -12,15 +12,15 @@ boards -- and returns the agent's action in the env's action units::
     while env.agents:
         obs, *_ = env.step(policy(obs))
 
-What it reads from the observation (layout in :mod:`splitflyer_env.splitflyer_v0`): position and
+What it reads from the observation (its named slots, ``core.layout``; table in :mod:`splitflyer_env.splitflyer_v0`): position and
 velocity errors, the reference acceleration and height, the module frame's z and x axes
 (attitude), its board's gyro and fused yaw, and the mode flag (a change to "split" is the board's
 own latch opening: :meth:`ModuleFlightSoftware.release`).
 
 Action types:
 
-* ``"residual"``: zeros -- the env runs the same software itself with its 200 Hz attitude loop
-  (the exact baseline of the reports);
+* ``"residual"``, ``"residual_acceleration"``: zeros -- the env runs the same software itself with
+  its 200 Hz attitude loop (the exact baseline of the reports);
 * ``"thrust_torque"``: the ground-station law's command at 100 Hz; docked, the quadcopter law's
   (T, M_x, M_y) computed once per control step from the current gyro (the env has no 200 Hz
   attitude loop for this action type, and no yaw channel: the law's yaw set point follows the
@@ -39,7 +39,7 @@ from ..controllers.quad import quad_mixer
 from ..controllers.stack import ModuleFlightSoftware
 from ..rig import Measurement
 from ..torque_generation import bicopter_motor_thrusts
-from .core import O_ACC_REF, O_LA, O_POS_ERR, O_REF_POS, O_VEL_ERR, arming
+from .core import arming
 
 
 class BaselinePolicy:
@@ -53,8 +53,7 @@ class BaselinePolicy:
         self.agents = list(env.possible_agents)
         p = cfg.params
         self.params = p
-        n_la = len(cfg.lookahead_steps)
-        self.i_att = O_LA + 3 * n_la
+        self.layout = core.layout  # the observation's named slots (splitflyer_env.task.observation)
         self.software = {a: ModuleFlightSoftware((p.cw, p.ccw)[i % 2], 1, quad_params=p,
                                                  control_hz=cfg.rates.control_hz, onboard_hz=cfg.rates.onboard_hz)
                          for i, a in enumerate(self.agents)}
@@ -75,22 +74,23 @@ class BaselinePolicy:
         """The action of ``agent`` from its observation ``obs``."""
         cfg, core = self.cfg, self.core
         o = np.asarray(obs, dtype=float)
-        if cfg.action_type == "residual":
+        if cfg.action_type in ("residual", "residual_acceleration"):
             return np.zeros(core.act_dim, np.float32)
         sw = self.software[agent]
-        i = self.i_att
-        split = o[i + 11] > 0.5
+        L = self.layout
+        split = o[L["mode"]][0] > 0.5
         if split and not self.split[agent]:
             sw.release([0])  # the board opened its latch
             self.split[agent] = True
-        z_b, x_b = o[i:i + 3], o[i + 3:i + 6]
+        z_b, x_b = o[L["thrust_axis"]], o[L["x_axis"]]
         y_b = np.cross(z_b, x_b)
         R = np.stack([x_b, y_b, z_b], axis=1)[None]
-        gyro = o[i + 6:i + 9][None]
-        psi = np.arctan2(o[i + 9], o[i + 10])
-        e_p, e_v = o[O_POS_ERR:O_POS_ERR + 3][None], o[O_VEL_ERR:O_VEL_ERR + 3][None]
-        a_d = o[O_ACC_REF:O_ACC_REF + 3][None]
-        ref_z = o[O_REF_POS + 2]
+        gyro = o[L["gyro"]][None]
+        s_psi, c_psi = o[L["yaw"]]
+        psi = np.arctan2(s_psi, c_psi)
+        e_p, e_v = o[L["position_error"]][None], o[L["velocity_error"]][None]
+        a_d = o[L["reference_acceleration"]][None]
+        ref_z = o[L["reference_position"]][2]
         view = Measurement(e_p, e_v, R, np.array([[-R[0, 1, 2], R[0, 0, 2]]]), gyro[:, None, :], np.array([psi]))
         zero = np.zeros((1, 3))
         self.armed[agent] = arming(self.armed[agent], np.array([ref_z]), np.array([ref_z + e_p[0, 2]]),

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,37 +24,28 @@ from ..controllers import firmware as FW
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import allocation_matrix
 from ..controllers.stack import ModuleFlightSoftware, _default_map
-from ..disturbance import Disturbance, DisturbanceProcess
-from ..envs import episode
-from ..envs._rng import PerWorldNormal
-from ..envs.config import (
-    ARGS,
-    MAX_ARENA,
-    RESET_ARGS,
-    START_TILT,
-    DomainRandomization,
-    check_in_arena,
-    check_max_tilt,
-    check_start_pose,
-    parse_arena,
-    parse_episode_steps,
-    parse_lookahead,
-    parse_render_size,
-)
-from ..envs.episode import PLATFORM_SPIN
 from ..limits import check_integrable
-from ..params import PhysicsModel, QuadParams, RateConfig
+from ..params import QuadParams, RateConfig
 from ..rig import Measurement
-from ..sensors import SensorParams
 from ..sim import quat_from_euler
+from ..task import episode
+from ..task._rng import PerWorldNormal
+from ..task.config import ARGS, MAX_ARENA, ModuleTaskConfig, parse_episode_steps, parse_module_task
+from ..task.episode import PLATFORM_SPIN
+from ..task.observation import MULTIAGENT_EXTRAS, SPLIT_REQUEST_EXTRA, ObsLayout
+from ..task.options import RESET_ARGS, START_TILT, check_in_arena, check_max_tilt, check_start_pose, parse_reset_options
+from ..task.options import RESET_OPTIONS as TASK_RESET_OPTIONS
+from ..task.terms import COLLISION_FLAG, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
+from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
+from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
+from ..task.weather import Weather
 from ..trajectories import PhasedTrajectory
 from ..world import N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
 
 SPLITS = ("never", "ground", "midair", "start_split")
-ACTION_TYPES = ("motor", "thrust_torque", "residual")
-RESET_OPTIONS = ("start", "position", "velocity", "tilt", "yaw", "yaw_rate", "split_time")
-STARTS = ("hover", "launch_platform", "hand_throw")
+ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")  # every type of the single-agent envs
+RESET_OPTIONS = (*TASK_RESET_OPTIONS, "split_time")
 MODULE_NAMES = ("cw", "ccw")
 
 # the paper's sequential experiment, as the "ground" schedule (times in s; our choice, as scenarios.sequential)
@@ -71,38 +61,22 @@ LAND_SINK_RATE = 0.3  # m/s, reference descent below the floor after a landing (
 SPLIT_TIME_NONE = -1.0  # observation value of "time to the scheduled split" when none is scheduled
 
 
-@dataclass(frozen=True)
-class MultiAgentConfig:
-    """Parsed arguments of the multi-agent env (see :mod:`splitflyer_env.splitflyer_v0`)."""
+@dataclass(frozen=True, kw_only=True)
+class MultiAgentConfig(ModuleTaskConfig):
+    """Parsed arguments of the multi-agent env (see :mod:`splitflyer_env.splitflyer_v0`): the module
+    task's shared fields (:class:`~splitflyer_env.task.config.ModuleTaskConfig`, parsed by the same
+    :func:`~splitflyer_env.task.config.parse_module_task` as the single-agent envs') plus the
+    robots, their split schedule and their layout."""
 
     params: QuadParams
     split: str
     split_time: float
     split_on_request: bool
-    action_type: str
     num_robots: int
-    sensors: SensorParams
-    domain_randomization: DomainRandomization | None
-    rates: RateConfig
-    max_episode_steps: int
     hover_position: tuple[float, float, float]
     separation: float
     robot_spacing: float
-    lookahead_steps: tuple[int, ...]
-    tracking_scale: float
-    effort_weight: float
-    tilt_weight: float
-    arena: tuple[float, float, float]
-    max_tilt: float
-    residual_scale: float
     ground_effect: bool
-    render_size: tuple[int, int]
-    physics: PhysicsModel = PhysicsModel()  # the simulator's effects (physics=; default the paper's)
-    disturbance: Disturbance = Disturbance()  # the report's lab air-flow force (disturbance=; default off)
-
-    @property
-    def control_dt(self) -> float:
-        return 1.0 / self.rates.control_hz
 
 
 def make_multiagent_config(
@@ -152,39 +126,29 @@ def make_multiagent_config(
     elif split not in ("midair",):
         raise ValueError(f"split_time is only used with split='midair', got split={split!r}")
     rates = RateConfig()
-    if sensor_noise is True:
-        sensors = SensorParams()
-    elif sensor_noise is False or sensor_noise is None:
-        sensors = SensorParams.noiseless()
-    elif isinstance(sensor_noise, SensorParams):
-        sensors = sensor_noise
-    else:
-        raise ValueError(f"sensor_noise must be a bool or a SensorParams, got {sensor_noise!r}")
-    if sensors.mocap_hz != rates.control_hz:
-        raise ValueError(f"sensor_noise.mocap_hz must be the control rate {rates.control_hz}, got {sensors.mocap_hz}")
-    dr = DomainRandomization.parse(domain_randomization)
     default_length = (ground_total + GROUND_PREROLL + sum(GROUND_BICOPTER.values()) + 2.0 if split == "ground" else 10.0)
     steps = parse_episode_steps(episode_length, max_episode_steps, rates.control_hz, default_length)
+    shared = parse_module_task(
+        action_type=action_type, sensor_noise=sensor_noise, domain_randomization=domain_randomization, rates=rates,
+        max_episode_steps=steps, lookahead=lookahead, tracking_scale=tracking_scale, effort_weight=effort_weight,
+        tilt_weight=tilt_weight, arena=arena, max_tilt=max_tilt, residual_scale=residual_scale,
+        render_size=render_size, physics=physics, disturbance=disturbance, action_types=ACTION_TYPES)
     hp = A["hover_position"].parse(hover_position)
     if hp[2] <= 0.1:
         raise ValueError(f"hover_position must be 3 finite numbers with z > 0.1 m, got {hover_position!r}")
-    la_steps = parse_lookahead(lookahead, rates.control_hz)
-    arena = parse_arena(arena)
-    max_tilt = A["max_tilt"].parse(max_tilt)
-    check_max_tilt("hover", max_tilt, "max_tilt")  # the robots' starts draw roll / pitch U(-0.05, 0.05)
-    width, height = parse_render_size(render_size)
+    arena = shared["arena"]
+    check_max_tilt("hover", shared["max_tilt"], "max_tilt")  # the robots' starts draw roll / pitch U(-0.05, 0.05)
     separation = A["separation"].parse(separation)
     robot_spacing = A["robot_spacing"].parse(robot_spacing)
     ground_effect = A["ground_effect"].parse(ground_effect)
     # ---- the physics is integrable (docked body and each module, every randomised draw included)
-    physics = PhysicsModel.parse(physics)
     # what the world's rigs integrate: the chosen model, ground effect as ``ground_effect`` says
-    integrated = dataclasses.replace(physics, ground_effect=ground_effect)
+    integrated = dataclasses.replace(shared["physics"], ground_effect=ground_effect)
     for body, what in ((params, "params"), (params.cw, "params.cw"), (params.ccw, "params.ccw")):
         check_integrable(body, rates.physics_hz, integrated, what=what)
+    dr = shared["domain_randomization"]
     if dr is not None:
         dr.check_fits(params, rates.physics_hz)
-        dr.check_sensors(sensors)
     # ---- the schedule happens and the layout fits: no split_time given past the episode's end, no bodies
     # colliding at the start, every reference and start inside the arena
     if split_time_given and math.isfinite(split_time) and split_time >= steps / rates.control_hz:
@@ -192,16 +156,9 @@ def make_multiagent_config(
                          "the split would never happen (use split='never', or split_time=inf with split_on_request)")
     _check_layout(params, split, num_robots, hp, separation, robot_spacing, arena)
     return MultiAgentConfig(
-        params=params, split=split, split_time=float(split_time), split_on_request=split_on_request,
-        action_type=action_type, num_robots=num_robots, sensors=sensors, domain_randomization=dr, rates=rates,
-        max_episode_steps=steps, hover_position=tuple(float(v) for v in hp),
-        separation=separation, robot_spacing=robot_spacing,
-        lookahead_steps=la_steps, tracking_scale=A["tracking_scale"].parse(tracking_scale),
-        effort_weight=A["effort_weight"].parse(effort_weight), tilt_weight=A["tilt_weight"].parse(tilt_weight),
-        arena=arena, max_tilt=max_tilt, residual_scale=A["residual_scale"].parse(residual_scale),
-        ground_effect=ground_effect, render_size=(width, height),
-        physics=physics,
-        disturbance=Disturbance.parse(disturbance),
+        **shared, params=params, split=split, split_time=float(split_time), split_on_request=split_on_request,
+        num_robots=num_robots, hover_position=tuple(float(v) for v in hp), separation=separation,
+        robot_spacing=robot_spacing, ground_effect=ground_effect,
     )
 
 
@@ -271,22 +228,18 @@ def agent_names(num_robots: int) -> list[str]:
     return [f"bicopter_{m}_{k}" for k in range(num_robots) for m in MODULE_NAMES]
 
 
-# observation layout (per agent); OBS_LA starts the look-ahead block
-O_POS_ERR, O_VEL_ERR, O_ACC_REF, O_REF_POS = 0, 3, 6, 9
-O_LA = 12
-
-
 class MultiAgentTaskCore:
     """W arenas x K robots x 2 agents on one :class:`SplitFlyerWorld` (see module docstring).
 
     Arrays have a leading robot axis R = W K and an agent (module) axis 2: ``obs`` (R, 2, obs_dim)
-    float32; ``reward``, ``terminated``, ``truncated`` (R, 2); ``done`` (R, 2) latched until reset;
+    float32, laid out as ``layout`` (:class:`~splitflyer_env.task.observation.ObsLayout`: the module
+    block of ``Bicopter-v0``, then the multi-agent extras); ``reward``, ``terminated``, ``truncated`` (R, 2); ``done`` (R, 2) latched until reset;
     ``terms`` a dict of (R, 2) reward terms and flags of the last step.
     """
 
     # attributes that only depend on the config (rebuilt from it, not copied by snapshots)
-    _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "mixer", "hover", "goal", "la_steps", "robot_offset",
-                        "_quad_boards", "_module_sel", "_module_row", "_enable")
+    _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "tc", "mixer", "hover", "goal", "la_steps", "robot_offset",
+                        "_quad_boards", "_module_sel", "_module_row", "_enable", "base_norm", "layout")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -312,9 +265,13 @@ class MultiAgentTaskCore:
         fmax = p.cw.max_thrust
         self.quad_hover_f = p.hover_thrust_per_motor
         self.module_hover_f = p.cw.hover_thrust_per_motor
-        self.act_dim = 2 if cfg.action_type == "motor" else 3
-        self.req_channel = self.act_dim if cfg.split_on_request else -1
-        self.act_dim += 1 if cfg.split_on_request else 0
+        self.n_act = 2 if cfg.action_type == "motor" else 3  # the action type's channels (the module task's)
+        self.req_channel = self.n_act if cfg.split_on_request else -1
+        self.act_dim = self.n_act + (1 if cfg.split_on_request else 0)
+        self.residual_acceleration = cfg.action_type == "residual_acceleration"
+        self.baseline = cfg.action_type in ("residual", "residual_acceleration")  # the env runs the built-in baseline
+        # residual_acceleration: a = 1 asks residual_scale g more of the position loop (as the single-agent envs)
+        self.accel_scale = cfg.residual_scale * p.cw.gravity
         # thrust_torque / residual scales (as the single-agent envs): split |tau| <= l fmax / 4 (inertial);
         # docked |tau_xy| <= l fmax / 2 (quad frame)
         self.tau_scale_split = 0.25 * p.cw.arm_length * fmax
@@ -330,7 +287,23 @@ class MultiAgentTaskCore:
         self._module_row = (w // N_MODULES).reshape(-1, 1)  # ... on its robot r
         self._enable = np.ones((N_MODULES * R, 1), dtype=np.uint8)
         self.armed = np.zeros((R, N_MODULES), dtype=bool)
-        self.base_cmd = np.zeros((R, N_MODULES, 3 if cfg.action_type == "residual" else 0))
+        # the baseline's command (T, tau_x, tau_y), raw; observed in thrust_torque action units of the agent's
+        # mode: (u - offset) / scale, docked (row 0: the quadcopter's T_h = m_quad g, l f_max / 2) and split (row 1:
+        # the module's m g, l f_max / 4, as Bicopter-v0's baseline entries)
+        nb = 3 if self.baseline else 0
+        self.base_cmd = np.zeros((R, N_MODULES, nb))
+        norm = np.zeros((2, 2, 3))
+        norm[0, 0, 0], norm[0, 1] = p.weight, (p.weight, self.tau_scale_docked, self.tau_scale_docked)
+        norm[1, 0, 0], norm[1, 1] = p.cw.weight, (p.cw.weight, self.tau_scale_split, self.tau_scale_split)
+        self.base_norm = np.ascontiguousarray(norm[:, :, :nb])
+        # residual_acceleration: the last sense's module views, for the act-time tick (every row is
+        # written by the reset's sense before an act reads it)
+        z3 = np.zeros((R, N_MODULES, 3)) if self.residual_acceleration else np.zeros((0, N_MODULES, 3))
+        rr = z3.shape[0]
+        self._held = Measurement(z3, z3.copy(), np.zeros((rr, N_MODULES, 3, 3)), np.zeros((rr, N_MODULES, 2)),
+                                 z3.copy(), np.zeros((rr, N_MODULES)), np.zeros((rr, N_MODULES)))
+        self._accel = np.zeros((R, N_MODULES, 3))
+        self._ref_cmd = np.zeros((R, N_MODULES, 9))
         # ---------------------------------------------------------------- task state
         self.step_count = np.zeros(self.W, dtype=np.int64)
         self.robot_offset = np.zeros((R, 3))
@@ -341,7 +314,9 @@ class MultiAgentTaskCore:
         self.done = np.zeros((R, N_MODULES), dtype=bool)
         self.action = np.zeros((R, N_MODULES, self.act_dim))
         n_la = len(cfg.lookahead_steps)
-        self.obs_dim = O_LA + 3 * n_la + 6 + 3 + 2 + 2 + self.act_dim + (3 if cfg.action_type == "residual" else 0)
+        extras = MULTIAGENT_EXTRAS + ((SPLIT_REQUEST_EXTRA,) if cfg.split_on_request else ())
+        self.layout = ObsLayout(n_la, self.n_act, nb, extras)
+        self.obs_dim = self.layout.size
         self.obs = np.zeros((R, N_MODULES, self.obs_dim), dtype=np.float32)
         self._obs64 = np.zeros((R, N_MODULES, self.obs_dim))
         self._ref_now = np.zeros((R, N_MODULES, 9))
@@ -350,17 +325,9 @@ class MultiAgentTaskCore:
         self.terminated = np.zeros((R, N_MODULES), dtype=bool)
         self.truncated = np.zeros((R, N_MODULES), dtype=bool)
         self.world_params: list[QuadParams] = [p] * R
-        self.wind_const = np.zeros((R, 3))
-        self.gust = np.zeros((R, 3))
-        self.gust_std = np.zeros(R)
-        self.gust_state = np.zeros(R, dtype=np.uint64)
-        # the report's lab air-flow force (splitflyer_env.disturbance): one process per robot, felt by
-        # its docked body and, after the split, by both modules (the same air around them)
-        self.disturbance = None
-        if cfg.disturbance.active:
-            self.disturbance_noise = PerWorldNormal(R)
-            self.disturbance = DisturbanceProcess(cfg.disturbance, R, self.disturbance_noise, self.dt)
-        self._gust_decay = math.exp(-self.dt / dr.gust_tau) if dr is not None else 0.0
+        # wind, gusts and the report's lab air-flow force: one air volume per robot, felt by its docked
+        # body and, after the split, by both modules (the same air around them)
+        self.weather = Weather(dr, cfg.disturbance, R, self.dt)
         self.dr = dr
         self.quad_tab = np.zeros((1, 9))
         self.mod_tab = np.zeros((2, 1, 9))
@@ -386,11 +353,8 @@ class MultiAgentTaskCore:
         cs[KN.C_PREROLL] = round(GROUND_PREROLL / self.dt)
         cs[KN.C_SINK] = LAND_SINK_RATE
         cs[KN.C_SETTLE], cs[KN.C_MOVE], cs[KN.C_SPREAD] = MIDAIR_SETTLE, MIDAIR_MOVE, MIDAIR_SPREAD
-        cs[KN.C_TRACK], cs[KN.C_EFFORT_W], cs[KN.C_TILT_W] = cfg.tracking_scale, cfg.effort_weight, cfg.tilt_weight
-        cs[KN.C_AX], cs[KN.C_AY], cs[KN.C_AZ] = cfg.arena
-        cs[KN.C_COS_TILT] = math.cos(cfg.max_tilt)
         cs[KN.C_MAX_STEPS] = cfg.max_episode_steps
-        cs[KN.C_EFF_DIM] = 2 if cfg.action_type == "motor" else 3
+        cs[KN.C_EFF_DIM] = self.n_act
         cs[KN.C_TH_QUAD], cs[KN.C_TH_MOD] = 4 * self.quad_hover_f, 2 * self.module_hover_f
         cs[KN.C_TAU_DOCKED], cs[KN.C_TAU_SPLIT] = self.tau_scale_docked, self.tau_scale_split
         cs[KN.C_ACTION] = ACTION_TYPES.index(cfg.action_type)
@@ -398,7 +362,8 @@ class MultiAgentTaskCore:
         cs[KN.C_F_QUAD], cs[KN.C_F_MOD] = self.quad_hover_f, self.module_hover_f
         cs[KN.C_TTS_NONE] = SPLIT_TIME_NONE
         self.cs = cs
-        self._terms = np.zeros((R, N_MODULES, KN.T_SIZE))
+        self.tc = task_constants(cfg)
+        self._terms = np.zeros((R, N_MODULES, T_SIZE))
         self._motors = np.zeros((R, N_MODULES, 2))
         self._thrust = np.zeros((R, N_MODULES))
         self._tau = np.zeros((R, N_MODULES, 2))
@@ -451,15 +416,8 @@ class MultiAgentTaskCore:
         worlds = np.asarray(worlds, dtype=np.int64).reshape(-1)
         if worlds.size == 0:
             return
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
-            # PettingZoo's own API test resets with an unknown option and expects it to be ignored
-            warnings.warn(f"ignoring unknown reset option(s) {unknown}; valid reset options: {sorted(RESET_OPTIONS)}",
-                          stacklevel=3)
-            options = {k: v for k, v in options.items() if k in RESET_OPTIONS}
+        # the module task's rule; PettingZoo's own API test resets with an unknown option: warn, ignore it
+        options = parse_reset_options(options, RESET_OPTIONS, unknown="warn")
         cfg = self.cfg
         robots = self.robots_of(worlds)
         k = robots.size
@@ -473,9 +431,7 @@ class MultiAgentTaskCore:
         dkeys = np.empty(k, dtype=np.uint64)
         drs = []
         split_start = cfg.split == "start_split"
-        start = options.get("start", "launch_platform" if cfg.split == "ground" else "hover")
-        if start not in STARTS:
-            raise ValueError(f"reset option start must be one of {list(STARTS)}, got {start!r}")
+        start = RESET_ARGS["start"].parse(options.get("start", "launch_platform" if cfg.split == "ground" else "hover"))
         if cfg.split == "ground" and start != "launch_platform":
             raise ValueError(f"split='ground' starts on the floor (start='launch_platform'), got start={start!r}")
         j = 0
@@ -492,7 +448,7 @@ class MultiAgentTaskCore:
                 drs.append(episode.draw_randomization(self.dr, rng) if self.dr is not None else None)
                 keys = rng.integers(0, 2**63, size=4, dtype=np.int64).astype(np.uint64)
                 qkeys[j], mkeys[j], gkeys[j] = keys[0], keys[1:3], keys[3]
-                if self.disturbance is not None:  # drawn only then: with it off nothing changes
+                if self.weather.disturbance is not None:  # drawn only then: with it off nothing changes
                     dkeys[j] = np.uint64(rng.integers(0, 2**63, dtype=np.int64))
                 j += 1
         on_floor = start == "launch_platform"
@@ -503,10 +459,7 @@ class MultiAgentTaskCore:
             self._apply_randomization(int(r), drs[jj])
         self.quad_noise.seed_worlds(robots, qkeys)
         self.module_noise.seed_worlds(self.world.rows(robots), mkeys.reshape(-1))
-        self.gust_state[robots] = gkeys
-        if self.disturbance is not None:
-            self.disturbance_noise.seed_worlds(robots, dkeys)
-            self.disturbance.restart(robots, self.disturbance_noise.normals(robots, (3,)))
+        self.weather.restart(robots, gkeys, dkeys if self.weather.disturbance is not None else None)
         world = self.world
         if split_start:
             q = quat_from_euler(rpy[..., 0], rpy[..., 1], rpy[..., 2]).reshape(-1, 4)
@@ -521,9 +474,7 @@ class MultiAgentTaskCore:
             with self.quad_noise.resetting(robots):
                 world.reset_docked(robots, position=pos[:, 0], velocity=vel[:, 0], quaternion=q,
                                    body_rates=rates[:, 0], thrusts=f)
-        self.world.modules.sim.wind[world.rows(robots)] = np.repeat(self.wind_const[robots], N_MODULES, axis=0)
-        self.world.quad.sim.wind[robots] = self.wind_const[robots]
-        self.gust[robots] = 0.0
+        world.set_wind(self.weather.wind_const[robots], robots)
         split_time = options.get("split_time", cfg.split_time)
         self.split_at[robots] = float(split_time)
         self.split_done_t[robots] = 0.0 if split_start else math.inf
@@ -596,18 +547,11 @@ class MultiAgentTaskCore:
         if d is None:
             return
         # both modules of one robot share the draw (one build), as the single-agent quadcopter env does
-        qp = episode.randomized_vehicle(self.params, d)
-        mods = (qp.cw, qp.ccw)
-        w = self.world
-        w.quad.sim.set_params(qp, [r])
-        for k in range(N_MODULES):
-            w.modules.sim.set_params(mods[k], [2 * r + k])
+        qp, ws = episode.randomized_episode(self.params, self.cfg.sensors, d)
+        self.world.set_robot_params(qp, [r])
         self.world_params[r] = qp
-        ws = episode.randomized_sensors(self.cfg.sensors, d)
-        w.quad.set_sensor_params(ws, [r])
-        w.modules.set_sensor_params(ws, w.rows([r]))
-        self.wind_const[r] = episode.constant_wind(d)
-        self.gust_std[r] = d["gust_std"]
+        self.world.set_sensor_params(ws, [r])
+        self.weather.set_draw(r, d)
 
     # ================================================================= stepping
     @property
@@ -623,6 +567,15 @@ class MultiAgentTaskCore:
         wl = self.world
         live = ~self.done
         actions = np.ascontiguousarray(actions, dtype=np.float64)
+        if self.residual_acceleration:
+            # the baseline's ground tick on the last sense's views (before this period's split, as the
+            # residual type's tick in sense), its reference acceleration a_d plus the agent's residual
+            a = np.clip(actions[:, :, :3], -1.0, 1.0)
+            np.multiply(np.where(live[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
+            r = self._ref_cmd
+            r[:] = self._ref_now
+            r[:, :, 6:9] += self._accel
+            self._run_baseline(self._held, r)
         # the split schedule / requests happen at the start of the period (before the action map,
         # which depends on the mode)
         if wl.docked.any():
@@ -636,10 +589,9 @@ class MultiAgentTaskCore:
             self._place_on_platforms()
         KN.map_actions(actions, live, wl.docked.view(np.uint8), self.cs, self.mixer, self.action, self._motors,
                        self._thrust, self._tau)
-        if self.disturbance is not None:  # held over the control period, as in the paper scenarios
-            acc = self.disturbance.step()
-            np.multiply(wl.quad.sim.mass[:, None], acc, out=wl.quad.sim.external_force)
-            np.multiply(wl.modules.sim.mass[:, None], np.repeat(acc, N_MODULES, axis=0), out=wl.modules.sim.external_force)
+        accel = self.weather.step_disturbance()
+        if accel is not None:  # held over the control period, as in the paper scenarios
+            wl.set_external_acceleration(accel)
         kind = cfg.action_type
         if kind == "motor":
             bad = wl.step_motors(self._motors)
@@ -669,14 +621,9 @@ class MultiAgentTaskCore:
                                 (*fw, self._module_sel, self._module_row, self._enable))
 
     def _step_gusts(self) -> None:
-        if self.cfg.domain_randomization is None or self.cfg.domain_randomization.gust_std[1] <= 0:
-            return
-        from ..envs._rng import gust_step
-
-        wind = np.empty((self.R, 3))
-        gust_step(self.gust_state, self.wind_const, self.gust, self.gust_std, self._gust_decay, wind)
-        self.world.quad.sim.wind[:] = wind
-        self.world.modules.sim.wind[:] = np.repeat(wind, N_MODULES, axis=0)
+        wind = self.weather.step_gusts()
+        if wind is not None:
+            self.world.set_wind(wind)
 
     def _split(self, robots) -> None:
         robots = np.asarray(robots, dtype=np.int64)
@@ -718,12 +665,12 @@ class MultiAgentTaskCore:
         # collisions are possible only between split modules or between robots of one arena
         collision = wl.collisions(self.K) if (self.K > 1 or not wl.docked.all()) else self._no_collision
         KN.evaluate(steps, docked, wl.module_alive, wl.quad.sim.state, wl.modules.sim.state, self.ref, self.action,
-                    wl.quad.sim._diag[:, 3], wl.modules.sim._diag[:, 3], self._nonfinite, collision, self.done,
-                    self.cs, self._terms)
+                    wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, collision, self.done,
+                    self.cs, self.tc, self._terms)
         tm = self._terms
-        self.reward = tm[..., KN.T_REWARD]
-        self.terminated = tm[..., KN.T_TERM] > 0.0
-        self.truncated = tm[..., KN.T_TRUNC] > 0.0
+        self.reward = tm[..., T_REWARD]
+        self.terminated = tm[..., T_TERM] > 0.0
+        self.truncated = tm[..., T_TRUNC] > 0.0
         self.done |= self.terminated | self.truncated
         # a module that ended after the split leaves the simulation (its partner flies on)
         gone = self.terminated & ~wl.docked[:, None] & wl.module_alive
@@ -746,53 +693,58 @@ class MultiAgentTaskCore:
         robots = self._all_robots if worlds is None else self.robots_of(worlds)
         meas = wl.measure(None if worlds is None else robots)
         steps = np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count
-        if self.cfg.action_type == "residual":
+        if self.baseline:
             KN.references(steps, wl.docked.view(np.uint8), self.split_at, self.split_done_t, self.hover, self.goal,
                           self.module_dz, self.quad_tab, self.mod_tab, self.cs, self._ref_now)
-            self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
+            if self.residual_acceleration:
+                self._hold(meas)  # the next act ticks the baseline on it, once the residual is known
+            else:
+                self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
         # agents done before this step get no further observations (kept inert at 0); an agent
         # that ended in this step still sees its final observation
         silent = self.done & ~(self.terminated | self.truncated)
         KN.observe(robots, steps, wl.docked.view(np.uint8), self.split_at, self.split_done_t, self.hover, self.goal,
                    self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position, meas.velocity,
-                   meas.rotation, meas.gyro, meas.psi, self.action, self.base_cmd, silent, self.ref, self._obs64)
+                   meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd, self.base_norm, silent,
+                   self.ref, self._obs64)
         self.obs[robots] = self._obs64[robots]
 
+    def _hold(self, meas: Measurement) -> None:
+        """Keep a copy of this sense's module views (every row: the world recomputes them all) for
+        the act-time baseline tick of ``residual_acceleration``."""
+        for f in _HELD_FIELDS:
+            getattr(self._held, f)[...] = getattr(meas, f)
+
     def _run_baseline(self, meas: Measurement, ref: np.ndarray, robots=None) -> None:
-        """The built-in per-module baseline's ground-station tick (residual actions only; with
-        ``robots``: a tick of those robots only, e.g. just reset) and its command in this agent's
-        thrust_torque action units (the observation's last entries)."""
-        if self.cfg.action_type != "residual":
-            return
+        """The built-in per-module baseline's ground-station tick (residual action types; with
+        ``robots``: a tick of those robots only, e.g. just reset) on the references ``ref``
+        (R, 2, 9), and its command (T, tau) (the observation's baseline entries)."""
         wl = self.world
         rows = self._all_robots if robots is None else np.asarray(robots, dtype=np.int64)
         docked = wl.docked[rows]
         rest = np.where(docked, self.rest_quad, self.rest_module)
-        T_h = np.where(docked, 4 * self.quad_hover_f, 2 * self.module_hover_f)
-        scale = np.where(docked, self.tau_scale_docked, self.tau_scale_split)
         for k, sw in enumerate(self.software):
             pos = meas.position[rows, k]
             gyro = meas.gyro[rows, k:k + 1]
             armed = arming(self.armed[rows, k], ref[rows, k, 2], pos[:, 2], rest)
             self.armed[rows, k] = armed
-            # ModuleFlightSoftware.ground_tick on this module's view, its arrays already in the kernel's form
-            sw.tick_arrays(rows, pos, meas.velocity[rows, k], meas.rotation[rows, k], meas.xi[rows, k], gyro,
-                           gyro[:, 0, 2].copy(), ref[rows, k], sw._yaw0, np.ascontiguousarray(armed), sw._no_body,
-                           False)
+            # ModuleFlightSoftware's ground tick on this module's view (the detector reads its own gyro)
+            sw.tick_rows(rows, pos, meas.velocity[rows, k], meas.rotation[rows, k], meas.xi[rows, k], gyro,
+                         np.ascontiguousarray(ref[rows, k]), gyro_z=gyro[:, 0, 2].copy(),
+                         armed=np.ascontiguousarray(armed), placeholder=False)
             bic = sw.mode[rows] == BICOPTER
             # split, the quadcopter law's T is scaled to this module (x 2 m_module / m_quad) and
             # its mixer rows fly half of it: the module's own collective is T m_module / m_quad
             share = np.where(docked, 1.0, self.modules[k].mass / self.params.mass)
-            T = np.where(bic, sw.T[rows], sw.last_T[rows] * share)
-            tau = np.where(bic[:, None], sw.tau[rows], sw.last_M[rows, 0:2])
-            self.base_cmd[rows, k, 0] = T / T_h - 1.0
-            self.base_cmd[rows, k, 1:] = tau / scale[:, None]
+            self.base_cmd[rows, k, 0] = np.where(bic, sw.T[rows], sw.last_T[rows] * share)
+            self.base_cmd[rows, k, 1:] = np.where(bic[:, None], sw.tau[rows], sw.last_M[rows, 0:2])
 
 
-TERM_FLOATS = (("reward_tracking", KN.T_TRACK), ("reward_effort", KN.T_EFFORT), ("reward_tilt", KN.T_TILT),
-               ("position_error", KN.T_ERR))
-TERM_FLAGS = (("crashed", KN.T_CRASH), ("out_of_arena", KN.T_ARENA), ("flipped", KN.T_FLIP),
-              ("collision", KN.T_COLL), ("nonfinite", KN.T_NONFINITE))
+_HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi", "psi_boards")
+
+
+TERM_FLOATS = TASK_TERM_FLOATS
+TERM_FLAGS = (*TASK_TERM_FLAGS[:3], COLLISION_FLAG, TASK_TERM_FLAGS[3])  # collision before nonfinite, as before
 
 
 def _tabulate(traj, dt: float) -> np.ndarray:

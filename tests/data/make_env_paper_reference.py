@@ -7,7 +7,9 @@ single-agent entries checked unchanged; regenerated again when the baseline was 
 controllers/firmware.py: ``multiagent_midair/reward`` moved by controller rounding, at most 2e-16,
 every other entry bit for bit; the single-agent entries regenerated after the stated change of the
 motor / thrust_torque action maps to hover-centred ones, 2026-12-15: with the old seeded actions
-converted to the new units the true states agreed with the old entries to 1e-15); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
+converted to the new units the true states agreed with the old entries to 1e-15; ``multiagent_midair/obs``
+regenerated for the one module-task observation layout, 2026-12-21: each of its columns equals a column of
+the old entries bit for bit, a permutation, every other entry unchanged); tests/test_physics_choice.py checks that ``physics="paper"`` (and the
 default) still reproduce it bit for bit. ``env_kwargs`` let the tests build the same episodes
 with other arguments (e.g. ``physics="full"`` as the negative control).
 Run: ``PYTHONPATH=$PWD python tests/data/make_env_paper_reference.py``.

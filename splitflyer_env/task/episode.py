@@ -86,6 +86,12 @@ def randomized_vehicle(params: BicopterParams | QuadParams, d: dict):
     return randomized_module(params, d)
 
 
+def randomized_episode(params: BicopterParams | QuadParams, sensors: SensorParams, d: dict):
+    """(vehicle, sensors) of one episode with the draw ``d`` applied (:func:`randomized_vehicle`,
+    :func:`randomized_sensors`): what an env gives the randomised world."""
+    return randomized_vehicle(params, d), randomized_sensors(sensors, d)
+
+
 def randomized_sensors(sp: SensorParams, d: dict) -> SensorParams:
     """Sensors with the draw's latency and noise scale (every noise std scaled alike)."""
     k = d["noise"]
@@ -99,5 +105,5 @@ def constant_wind(d: dict) -> np.ndarray:
     return d["wind_speed"] * np.array([math.cos(d["wind_dir"]), math.sin(d["wind_dir"]), 0.0])
 
 
-__all__ = ["draw_start", "draw_randomization", "randomized_module", "randomized_vehicle", "randomized_sensors",
+__all__ = ["draw_start", "draw_randomization", "randomized_episode", "randomized_module", "randomized_vehicle", "randomized_sensors",
            "constant_wind", "HOVER_START_MIN_HEIGHT", "PLATFORM_SPIN", "HAND_THROW_SPIN"]
