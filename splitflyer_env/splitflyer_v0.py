@@ -125,9 +125,7 @@ M_y) / (T_h, l f_max / 2, l f_max / 2) with the quadcopter's T_h = m_quad g.
 
 ## Rewards
 
-Per agent, from the true state of the body its module is on: ``reward_tracking`` =
-exp(-|p - p_ref| / tracking_scale); ``reward_effort`` = -effort_weight mean(a^2) (first 2 or 3
-channels); ``reward_tilt`` = -tilt_weight (1 - z_b . e_3). ``info`` holds every term.
+{REWARDS}
 
 ## Episode End
 
@@ -193,6 +191,16 @@ returns zeros (the env then runs the same software with its 200 Hz attitude loop
 modules of ``splitflyer_v0`` (the baseline flies the docked phase), reading each agent's
 ``Bicopter-v0`` block; ``mirror=True`` flies the CCW module through the mirror image of the CW
 module it was trained on (the two modules are mirror images: see that module).
+
+## Version History
+
+* v0: initial version (mid-air and ground splits, swarms, the residual baseline compiled).
+* v0, 2026-12-21: one module task layer with the single-agent envs (:mod:`splitflyer_env.task`):
+  the observation is reordered so that it starts with the ``Bicopter-v0`` observation (every old
+  entry is still there, bit for bit: a permutation, the multi-agent entries now after the module
+  block), ``residual_acceleration`` added, unknown reset options warn through the one options
+  rule (``UnknownOptionWarning``). Rewards and trajectories are unchanged. Policies trained on
+  the old layout must be retrained (the committed ``train/models/multiagent_residual_ppo`` were).
 """
 
 from __future__ import annotations
@@ -201,6 +209,9 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from .multiagent.baseline import BaselinePolicy
 from .multiagent.parallel import SplitFlyerParallelEnv
+from .task.terms import include_rewards_doc
+
+__doc__ = include_rewards_doc(__doc__)
 
 
 def parallel_env(**kwargs) -> SplitFlyerParallelEnv:

@@ -134,36 +134,28 @@ class SplitFlyerWorld:
         self.quad.set_sensor_params(sensors, idx)
         self.modules.set_sensor_params(sensors, self.rows(idx))
 
-    def _per_robot(self, name: str, value, robots) -> tuple[np.ndarray, np.ndarray]:
+    def _per_robot(self, name: str, value, robots, setter: str) -> None:
+        """Rig method ``setter`` of the docked bodies of ``robots`` and of both modules of each with
+        its row of ``value`` ((3,) or one row per robot)."""
         idx = self._idx(robots) if robots is not None else np.arange(self.num_robots)
         v = np.asarray(value, dtype=float)
         try:
             v = np.broadcast_to(v, (idx.size, 3))
         except ValueError:
             raise ValueError(f"{name} must be (3,) or ({idx.size}, 3), got shape {v.shape}") from None
-        return idx, v
+        rows = None if robots is None else idx
+        getattr(self.quad, setter)(v, rows)
+        getattr(self.modules, setter)(np.repeat(v, N_MODULES, axis=0), None if robots is None else self.rows(idx))
 
     def set_wind(self, wind, robots=None) -> None:
         """Wind velocity (m/s, world frame) around ``robots`` ((3,) or one row each): felt by the
         docked body and by both its modules after the split (the same air around them)."""
-        idx, v = self._per_robot("wind", wind, robots)
-        if robots is None:
-            self.quad.set_wind(v)
-            self.modules.set_wind(np.repeat(v, N_MODULES, axis=0))
-        else:
-            self.quad.set_wind(v, idx)
-            self.modules.set_wind(np.repeat(v, N_MODULES, axis=0), self.rows(idx))
+        self._per_robot("wind", wind, robots, "set_wind")
 
     def set_external_acceleration(self, accel, robots=None) -> None:
         """An air-flow force given as the acceleration (m/s^2, world frame) it gives each body of
         ``robots``: the docked body, and after the split each module (force = its mass x accel)."""
-        idx, a = self._per_robot("accel", accel, robots)
-        if robots is None:
-            self.quad.set_external_acceleration(a)
-            self.modules.set_external_acceleration(np.repeat(a, N_MODULES, axis=0))
-        else:
-            self.quad.set_external_acceleration(a, idx)
-            self.modules.set_external_acceleration(np.repeat(a, N_MODULES, axis=0), self.rows(idx))
+        self._per_robot("accel", accel, robots, "set_external_acceleration")
 
     # ----------------------------------------------------------------- reset
     def reset_docked(self, robots, **state) -> None:

@@ -19,7 +19,7 @@ def zeros(env):
     return {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
 
 
-@pytest.mark.parametrize("action_type", ["motor", "thrust_torque", "residual"])
+@pytest.mark.parametrize("action_type", ["motor", "thrust_torque", "residual", "residual_acceleration"])
 def test_pettingzoo_api(action_type):
     parallel_api_test(splitflyer_v0.parallel_env(action_type=action_type, max_episode_steps=120), num_cycles=150)
     api_test(splitflyer_v0.env(action_type=action_type, max_episode_steps=80), num_cycles=100)
@@ -260,7 +260,7 @@ def test_sb3_adapter_ppo_smoke():
     model.learn(256)
 
 
-@pytest.mark.parametrize("action_type", ["thrust_torque", "residual"])
+@pytest.mark.parametrize("action_type", ["thrust_torque", "residual", "residual_acceleration"])
 def test_state_restore_and_copies_continue_exactly(action_type):
     """get_state/set_state (same env, another instance), pickle and deepcopy continue bit for
     bit through the mid-air split, with noise and domain randomisation on."""

@@ -32,7 +32,7 @@ from splitflyer_env.sensors import SensorParams
 from splitflyer_env.world import SplitFlyerWorld
 
 AGENTS = ["bicopter_cw", "bicopter_ccw"]
-ACTION_TYPES = ("motor", "thrust_torque", "residual")
+ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")
 QP = QuadParams()
 G = QP.gravity
 # level start, no spin; "position" would put both start_split modules on one point (see test_collision_*)
@@ -341,10 +341,54 @@ def test_action_moves_only_own_motors(split, action_type):
         d_own = np.abs(th[1][me] - th[0][me]).max()
         d_other = np.abs(th[1][1 - me] - th[0][1 - me]).max()
         assert d_own > 1e-3, (me, d_own)
-        if split == "never" and action_type == "residual":
+        if split == "never" and action_type in ("residual", "residual_acceleration"):
             assert d_other < 0.05 * d_own, (me, d_own, d_other)
         else:
             assert d_other == 0.0, (me, d_other)
+
+
+# ====================================================================== the acceleration residual
+def test_residual_acceleration_zero_is_the_baseline_and_pushes_where_asked():
+    """residual_acceleration: action 0 flies the residual type's action 0 (the baseline) bit for
+    bit through the mid-air split (the true states of the quadcopter and both modules); a
+    constant +-x acceleration residual on both agents moves the robot, docked, and each module,
+    split, along +-x relative to that baseline run (the position loop's a_d shifted); a push on
+    one module moves only that module."""
+    kw = dict(split="midair", split_time=0.5, sensor_noise=False, episode_length=3.0)
+
+    def run(action_type, push=None, who=(0, 1), steps=200):
+        env = make(action_type=action_type, **kw)
+        env.reset(seed=3)
+        out = []
+        for _ in range(steps):
+            acts = zeros(env)
+            if push is not None:
+                for i in who:
+                    acts[AGENTS[i]] = np.array(push, dtype=np.float32)
+            env.step(acts)
+            wl = env.world
+            out.append(np.concatenate([wl.quad.sim.state[0, :13], wl.modules.sim.state[:, :13].ravel()]))
+        return np.array(out), env
+
+    base, env0 = run("residual")
+    zero, _ = run("residual_acceleration")
+    np.testing.assert_array_equal(zero, base)
+    assert not env0.world.docked[0]  # the split was flown
+    docked_steps = 50  # before the release at 0.5 s
+    xm = lambda r, i: r[:, 13 + 13 * i]  # noqa: E731  module i's x (split)
+    for sign in (1.0, -1.0):
+        pushed, _ = run("residual_acceleration", push=(0.2 * sign, 0.0, 0.0))
+        dq = pushed[docked_steps - 1, 0] - base[docked_steps - 1, 0]
+        assert sign * dq > 0.005, (sign, dq)  # docked: the quadcopter drifts along the push
+        for i in (0, 1):
+            dm = xm(pushed, i)[-1] - xm(base, i)[-1]
+            assert sign * dm > 0.02, (sign, i, dm)
+    one, _ = run("residual_acceleration", push=(0.0, 0.2, 0.0), who=(1,), steps=250)
+    base250, _ = run("residual", steps=250)
+    # only after the split can one module move alone; the other's path is unchanged until then
+    y = lambda r, i: r[:, 13 + 13 * i + 1]  # noqa: E731
+    assert y(one, 1)[-1] - y(base250, 1)[-1] > 0.02
+    assert abs(y(one, 0)[-1] - y(base250, 0)[-1]) < 0.5 * (y(one, 1)[-1] - y(base250, 1)[-1])
 
 
 # ====================================================================== action maps

@@ -189,16 +189,22 @@ def test_fly_split_modules_baseline_and_policy():
     zero = _Recorder(0.0)
     same = fly_split_modules(zero, **kw)
     np.testing.assert_array_equal(same["h_rms"], base["h_rms"])
-    # one reset at the split; per step one call for the CW and one for the CCW modules, from the first
-    # observation after the release (in the 51st step: 199 of the 250 steps)
-    assert zero.resets == 1 and len(zero.seen) == 2 * 199
-    assert zero.seen[0].shape == (4, 26)  # the Bicopter-v0 block of residual_acceleration
+    # one reset at the split; one call a step on both modules' blocks (CW rows, then CCW: a frame stack
+    # keeps one row per module), from the first observation after the release (in the 51st of 250 steps)
+    assert zero.resets == 1 and len(zero.seen) == 199
+    assert zero.seen[0].shape == (8, 26)  # 2 x 4 arenas x the Bicopter-v0 block of residual_acceleration
     rec = _Recorder(0.0)
     mirrored = fly_split_modules(rec, mirror=True, **kw)  # action 0 mirrored is 0: the baseline again
     np.testing.assert_array_equal(mirrored["h_rms"], base["h_rms"])
     L = splitflyer_v0.parallel_env(action_type="residual_acceleration").core.layout
-    np.testing.assert_array_equal(rec.seen[0], zero.seen[0])  # CW: as it is
-    np.testing.assert_array_equal(rec.seen[1], mirror_observation(zero.seen[1], L, "residual_acceleration"))
-    assert not np.array_equal(rec.seen[1], zero.seen[1])
+    np.testing.assert_array_equal(rec.seen[0][:4], zero.seen[0][:4])  # CW: as it is
+    np.testing.assert_array_equal(rec.seen[0][4:], mirror_observation(zero.seen[0][4:], L, "residual_acceleration"))
+    assert not np.array_equal(rec.seen[0][4:], zero.seen[0][4:])
+    # handover at the spin: the policy is called from the split on, its actions flown only once spun up
+    late = fly_split_modules(_Recorder(0.3), handover="spin", **kw)
+    early = fly_split_modules(_Recorder(0.3), **kw)
+    assert not np.array_equal(late["h_rms"], early["h_rms"])
+    with pytest.raises(ValueError, match="handover must be"):
+        fly_split_modules(None, handover="never", **kw)
     push = fly_split_modules(_Recorder(1.0), **kw)
     assert push["success_rate"] < base["success_rate"] or np.nanmean(push["h_rms"]) > 3 * np.nanmean(base["h_rms"])

@@ -256,6 +256,104 @@ def evaluate_multiagent(models: Path, seeds: int, episodes: int, overrides: dict
     return {"baseline": base, "learned": learned, "episodes": episodes}
 
 
+TRANSFER_CONFIG = "bicopter_residual_acceleration_ppo"  # the committed Bicopter-v0 policy flown on the split modules
+TRANSFER_ROWS = (  # (row, mirror the CCW module, handover)
+    ("Bicopter-v0 residual PPO (acceleration), as is", False, "split"),
+    ("... CCW module through the mirror", True, "split"),
+    ("... mirror, handover at spin detection", True, "spin"),
+)
+
+
+def _trim_mean(x: np.ndarray, axis=None) -> np.ndarray:
+    """IQM (25 % trimmed mean) of the finite entries along ``axis`` (None: all)."""
+    from scipy.stats import trim_mean
+
+    if axis is None:
+        f = x[np.isfinite(x)]
+        return np.array(trim_mean(f, 0.25) if f.size else np.nan)
+    return np.array([_trim_mean(np.take(x, i, axis=axis)) for i in range(x.shape[axis])])
+
+
+def transfer_intervals(success: np.ndarray, h: np.ndarray, reps: int) -> dict:
+    """Point estimates and 95 % stratified-bootstrap intervals (runs resampled within each arena, as
+    rliable's; numpy seeded) of a row's (runs, arenas) success (mean) and (runs, arenas, 2) per-module
+    h-RMS (IQM of the finite entries: a module that ended in its split step has none)."""
+    rng = np.random.RandomState(0)
+    n, T = success.shape
+    idx = rng.randint(0, n, size=(reps, n, T))
+    cols = np.arange(T)[None, None, :]
+    boot_s = success[idx, cols].mean(axis=(1, 2))
+    out = {"success": (float(success.mean()), *np.percentile(boot_s, [2.5, 97.5]))}
+    for k, name in enumerate(("h_cw", "h_ccw")):
+        hk = h[..., k]
+        boot = [float(_trim_mean(hk[idx[b], cols[0]])) for b in range(reps)]
+        out[name] = (float(_trim_mean(hk)), *np.nanpercentile(boot, [2.5, 97.5]))
+    return out
+
+
+def evaluate_transfer(models: Path, seeds: int, episodes: int, overrides: dict, reps: int) -> dict | None:
+    """The committed Bicopter-v0 acceleration residual on both modules of ``splitflyer_v0`` after the
+    mid-air split (:func:`splitflyer_env.experiments.transfer.fly_split_modules`), against the baseline,
+    on the same seeded randomised arenas, under the paper report's conditions."""
+    from splitflyer_env.experiments.transfer import fly_split_modules
+
+    if not (models / TRANSFER_CONFIG).exists():
+        return None
+    dirs = _seed_dirs(models, TRANSFER_CONFIG, seeds)
+    pols = [TrainedPolicy(d) for d in dirs]
+    iface = {k: v for k, v in pols[0].config.env_kwargs.items() if k in ("action_type", "residual_scale")}
+    kwargs = {**iface, **PAPER_CONDITIONS, "domain_randomization": True, **overrides}
+    rows = {}
+    t0 = time.time()
+    base = fly_split_modules(None, episodes, EVAL_SEED, **kwargs)
+    rows["baseline (residual 0)"] = [base]
+    for name, mirror, handover in TRANSFER_ROWS:
+        rows[name] = [fly_split_modules(p, episodes, EVAL_SEED, mirror=mirror, handover=handover, **kwargs) for p in pols]
+    est = {}
+    for name, runs in rows.items():
+        success = np.stack([r["success"] for r in runs])
+        h = np.stack([r["h_rms"] for r in runs])
+        fails: dict[str, int] = {}
+        for r in runs:
+            for k, v in r["failure_reasons"].items():
+                fails[k] = fails.get(k, 0) + v
+        est[name] = {**transfer_intervals(success, h, reps), "runs": len(runs), "failures": fails}
+    print(f"transfer: {len(rows)} rows x {episodes} arenas in {time.time() - t0:.0f} s")
+    return {"rows": est, "episodes": episodes, "seeds": [d.name for d in dirs], "kwargs": kwargs}
+
+
+def transfer_section(tr: dict | None) -> str:
+    if tr is None:
+        return ""
+    fmt = lambda v, pct=False: (f"{100 * v[0]:.0f} % [{100 * v[1]:.0f}, {100 * v[2]:.0f}]" if pct  # noqa: E731
+                                else f"{v[0]:.3f} [{v[1]:.3f}, {v[2]:.3f}]")
+    kw = ", ".join(f"{k}={v!r}" for k, v in tr["kwargs"].items())
+    lines = ["### A Bicopter-v0 policy on the split modules", "",
+             f"The committed `{TRANSFER_CONFIG}` policies (trained on `SplitFlyer/Bicopter-v0`, module CW, seeds "
+             f"{', '.join(tr['seeds'])}) fly both modules of `splitflyer_v0` after the mid-air split, unchanged: each "
+             "agent's observation starts with its module's `Bicopter-v0` observation "
+             "(`splitflyer_env.experiments.transfer.fly_split_modules`; the baseline flies the docked robot, the policy "
+             f"from the split on). {tr['episodes']} randomised arenas (seeds from {EVAL_SEED}), `{kw}`, release at 3 s, "
+             "10-s episodes. Success: no agent terminated before the time limit; h-RMS: horizontal RMS error of the "
+             "true position against the module's own reference from the split to the episode's end, IQM over "
+             "(training seed x arena) with 95 % stratified-bootstrap intervals.", "",
+             "| row | runs | success | h-RMS CW after the split (m) | h-RMS CCW after the split (m) | failures (all runs) |",
+             "|---|---|---|---|---|---|"]
+    for name, e in tr["rows"].items():
+        lines.append(f"| {name} | {e['runs']} | {fmt(e['success'], True)} | {fmt(e['h_cw'])} | {fmt(e['h_ccw'])} | "
+                     f"{e['failures'] or 'none'} |")
+    lines += ["", "Reading it: *as is*, the CCW module spins the other way from the module the policy was trained on, "
+              "and both modules start their bicopter flight from a non-spinning release (the boards fly the quadcopter "
+              "law until the spin is detected, which `Bicopter-v0` never shows). *Through the mirror* the CCW module is "
+              "exactly the CW module's mirror image (x -> -x; `tests/test_transfer.py` checks it bit for bit), so the "
+              "policy sees what it was trained on; *handover at spin detection* leaves each module to the baseline "
+              "until its observed spin passes the boards' 8.7 rad/s threshold, from the observation alone. Nothing "
+              "here was trained on the multi-agent env; the handover rule (one choice, no parameter fitted: the boards' "
+              "own threshold) was added after the first two rows were seen on these arenas, so they are not unseen by "
+              "that choice.", ""]
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- figures
 def _read_curves(run: Path) -> dict:
     cols = {"steps": "time/total_timesteps", "wall": "time/wall_clock_s", "reward": "rollout/ep_rew_mean",
@@ -557,6 +655,8 @@ def main(argv: list[str] | None = None) -> Path:
                 sections.append(vehicle_section(v, rows, results, args.reps, out, csv_rows))
             ma = evaluate_multiagent(models, args.seeds, args.multiagent_episodes, overrides)
             sections.append(multiagent_section(ma))
+            tr = evaluate_transfer(models, args.headline_seeds, args.multiagent_episodes, overrides, args.reps)
+            sections.append(transfer_section(tr))
         except ValueError as err:
             ap.exit(2, f"error: {err}\n")
         with open(out / "results.csv", "w", newline="") as fh:

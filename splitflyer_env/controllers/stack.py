@@ -269,6 +269,11 @@ class ModuleFlightSoftware:
         return bad
 
     @property
+    def thrust_scale(self) -> float:
+        """m_module / m_quad: the module's share of the quadcopter law's collective thrust."""
+        return self._thrust_scale
+
+    @property
     def all_worlds(self) -> np.ndarray:
         """(N,) int64 indices of every world (do not write)."""
         return self._all

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..task.terms import include_rewards_doc
 from .base import SplitFlyerEnv
 
 
@@ -86,14 +87,7 @@ class BicopterEnv(SplitFlyerEnv):
 
     ## Rewards
 
-    Bounded, from the true state after the step; every term is in ``info``:
-
-    * ``reward_tracking`` = exp(-|p - p_ref| / tracking_scale), in (0, 1];
-    * ``reward_effort`` = -effort_weight * mean(a^2) of the clipped action (0 holds hover in
-      every action type; residual: 0 is the baseline), in [-effort_weight, 0];
-    * ``reward_tilt`` = -tilt_weight * (1 - z_b . e_3), in [-2 tilt_weight, 0].
-
-    ``reward = reward_tracking + reward_effort + reward_tilt``.
+    {REWARDS}
 
     ## Starting State
 
@@ -220,9 +214,17 @@ class BicopterEnv(SplitFlyerEnv):
       now mean(a^2) for every action type. The id stays v0 until the first release.
     * v0, 2026-12-15: new ``action_type="residual_acceleration"`` (a residual on the baseline's
       position loop); the other action types are unchanged.
+    * v0, 2026-12-21: the module task layer (:mod:`splitflyer_env.task`) computes the rewards,
+      flags and observation for this env and ``splitflyer_v0`` alike; this env's observations,
+      rewards and trajectories are unchanged bit for bit (``tests/data/env_paper_reference.json``);
+      an unknown reset option raises :class:`~splitflyer_env.task.config.UnknownArgumentError`
+      as before, through the one options rule.
     """
 
     vehicle = "bicopter"
 
     def __init__(self, render_mode: str | None = None, module: str = "cw", **kwargs):
         super().__init__(render_mode=render_mode, module=module, **kwargs)
+
+
+BicopterEnv.__doc__ = include_rewards_doc(BicopterEnv.__doc__)

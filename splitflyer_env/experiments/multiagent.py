@@ -57,6 +57,15 @@ def sequential_through_env(seed: int = 0) -> dict:
     return log
 
 
+def tally_failures(reasons: dict, info: dict, arenas: np.ndarray) -> None:
+    """Add to ``reasons`` one count per flag of :data:`FAILURES` that any agent of the ``arenas``
+    (W,) bool mask raised in this step's ``info`` (W, A) arrays."""
+    for w in np.flatnonzero(arenas):
+        for key in FAILURES:
+            if info[key][w].any():
+                reasons[key] = reasons.get(key, 0) + 1
+
+
 def midair_success(num_episodes: int = 100, seed: int = 0, domain_randomization=True, policy=None, **kwargs) -> dict:
     """Success rate of the mid-air split over seeded episodes (arena i: seed + i), batched.
 
@@ -79,10 +88,7 @@ def midair_success(num_episodes: int = 100, seed: int = 0, domain_randomization=
         act = zero if policy is None else np.asarray(policy(obs.reshape(W * A, -1)), dtype=np.float32).reshape(W, A, D)
         obs, _, term, _, info = venv.step(act)
         new_fail = term.any(axis=1) & ~finished
-        for w in np.flatnonzero(new_fail):
-            for key in FAILURES:
-                if info[key][w].any():
-                    reasons[key] = reasons.get(key, 0) + 1
+        tally_failures(reasons, info, new_fail)
         failed |= new_fail
         ended = info["reset"] & ~finished
         final_err[ended] = info["position_error"][ended]

@@ -87,22 +87,31 @@ class MirroredPolicy:
         return mirror_action(self.policy(mirror_observation(obs, self.layout, self.action_type)), self.action_type)
 
 
-FAILURES = ("crashed", "out_of_arena", "flipped", "collision", "nonfinite")
+SPIN_DETECTED = 8.7  # rad/s: the paper's mode-detection threshold on |psi_dot| (the boards switch to the bicopter law)
 
 
-def fly_split_modules(policy=None, episodes: int = 100, seed: int = 0, mirror: bool = False, **env_kwargs) -> dict:
+def fly_split_modules(policy=None, episodes: int = 100, seed: int = 0, mirror: bool = False, handover: str = "split",
+                      **env_kwargs) -> dict:
     """Seeded mid-air splits (arena i seeded ``seed + i``) of ``splitflyer_v0``: the baseline flies
     the docked robot, ``policy`` (a ``Bicopter-v0`` policy ``obs (n, module_size) -> actions``; None:
     action 0, the baseline throughout) both modules from the first split step on, the CCW one through
-    the mirror if ``mirror``. ``env_kwargs`` go to the multi-agent vector env (default
-    ``split="midair"``, ``action_type="residual_acceleration"``).
+    the mirror if ``mirror``: one call a step on a (2 W, module_size) batch, CW rows first, so a
+    stateful policy (a frame stack) keeps one row per module. ``handover="spin"``: each module's
+    actions are the policy's only from the step its observed spin |gyro_z| first exceeds
+    :data:`SPIN_DETECTED` (its board's own rule for the bicopter law, from the observation alone;
+    the policy is called from the split on all the same, so a frame stack holds the module's
+    history). ``env_kwargs`` go to the multi-agent vector env (default ``split="midair"``,
+    ``action_type="residual_acceleration"``).
 
     Per arena: ``success`` (no agent terminated before the time limit); per arena and module
     (CW, CCW): ``h_rms`` / ``v_rms`` the horizontal / vertical RMS error of the true position
     against the module's own reference from the split to the episode's end, ``final_error`` at the
     end (NaN where a module did not survive); ``failure_reasons`` counts."""
     from ..multiagent.vector import SplitFlyerMultiAgentVectorEnv
+    from .multiagent import tally_failures
 
+    if handover not in ("split", "spin"):
+        raise ValueError(f"handover must be 'split' or 'spin', got {handover!r}")
     kwargs = {"split": "midair", "action_type": "residual_acceleration", **env_kwargs}
     if kwargs.get("num_robots", 1) != 1:
         raise ValueError("fly_split_modules flies one robot per arena")
@@ -112,7 +121,6 @@ def fly_split_modules(policy=None, episodes: int = 100, seed: int = 0, mirror: b
     W, A, D = venv.num_envs, venv.num_agents, core.act_dim
     n = layout.module_size
     obs, _ = venv.reset(seed=int(seed))
-    pol_ccw = MirroredPolicy(policy, layout, act) if (mirror and policy is not None) else policy
     started = False
     finished = np.zeros(W, dtype=bool)
     failed = np.zeros(W, dtype=bool)
@@ -121,19 +129,25 @@ def fly_split_modules(policy=None, episodes: int = 100, seed: int = 0, mirror: b
     sums = {k: np.zeros((W, A)) for k in ("h2", "v2", "n")}
     final_err = np.full((W, A), np.nan)
     actions = np.zeros((W, A, D), dtype=np.float32)
+    flying = np.zeros((W, A), dtype=bool)  # the policy's actions are flown
+    g_z = layout["gyro"].start + 2
     while not finished.all():
         split = ~core.world.docked.reshape(W)
+        flying |= split[:, None] & ((np.abs(obs[:, :, g_z]) > SPIN_DETECTED) if handover == "spin" else True)
         actions[:] = 0.0
         if policy is not None and split.any():
-            if not started:  # the policies' episodes start at the split (frame stacks: zeros before it)
-                for p in {id(policy): policy, id(pol_ccw): pol_ccw}.values():
-                    if hasattr(p, "reset"):
-                        p.reset()
+            if not started:  # the policy's episodes start at the split (a frame stack: zeros before it)
+                if hasattr(policy, "reset"):
+                    policy.reset()
                 started = True
-            a_cw = np.asarray(policy(obs[:, 0, :n]), dtype=np.float32).reshape(W, -1)
-            a_ccw = np.asarray(pol_ccw(obs[:, 1, :n]), dtype=np.float32).reshape(W, -1)
-            actions[split, 0, :a_cw.shape[1]] = a_cw[split]
-            actions[split, 1, :a_ccw.shape[1]] = a_ccw[split]
+            # one call for both modules (rows: CW of every arena, then CCW), so a stateful policy (a
+            # frame stack) keeps one row per module
+            ccw = mirror_observation(obs[:, 1], layout, act) if mirror else obs[:, 1, :n]
+            a = np.asarray(policy(np.concatenate([obs[:, 0, :n], ccw])), dtype=np.float32).reshape(2, W, -1)
+            if mirror:
+                a[1] = mirror_action(a[1], act)
+            for k in range(A):
+                actions[flying[:, k], k, :a.shape[2]] = a[k, flying[:, k]]
         was_split = split.copy()
         obs, _, term, _, info = venv.step(actions)
         # the true position against each module's own reference, from the split on
@@ -144,10 +158,7 @@ def fly_split_modules(policy=None, episodes: int = 100, seed: int = 0, mirror: b
         sums["v2"] += np.where(count, err[..., 2] ** 2, 0.0)
         sums["n"] += count
         new_fail = term.any(axis=1) & ~finished
-        for w in np.flatnonzero(new_fail):
-            for key in FAILURES:
-                if info[key][w].any():
-                    reasons[key] = reasons.get(key, 0) + 1
+        tally_failures(reasons, info, new_fail)
         failed |= new_fail
         alive &= ~term
         ended = info["reset"] & ~finished

@@ -118,7 +118,7 @@ class BaselinePolicy:
             Tq, M = sw.quad_thrust_torque(gyro @ sw.rot.T)
             Tq, M = float(Tq[0]), M[0]
             if split:  # a released module: its own share, and only the torque about its own arm normal
-                T = Tq * sw._thrust_scale
+                T = Tq * sw.thrust_scale
                 m_x = float(M @ sw.rot[:, 0])  # the module-x component of the quad-frame torque
                 x_h = R[0:2, 0]  # horizontal direction of the module's x axis
                 tau = 0.5 * m_x * x_h / max(float(np.hypot(*x_h)) ** 2, 1e-6)

@@ -16,6 +16,10 @@ CASES = (
     ("marl vector thrust_torque 1024 x 2 agents world-steps/s", dict(action_type="thrust_torque", split="never"), 1024),
     ("marl vector residual      1024 x 2 agents world-steps/s", dict(action_type="residual", split="never"), 1024),
     ("marl vector residual midair 1024 x 2 agents world-steps/s", dict(action_type="residual", split="midair"), 1024),
+    ("marl parallel_env residual_acceleration 1 arena env-steps/s", dict(action_type="residual_acceleration",
+                                                                        split="never"), None),
+    ("marl vector residual_acceleration 1024 x 2 agents world-steps/s", dict(action_type="residual_acceleration",
+                                                                            split="never"), 1024),
 )
 # python -m splitflyer_env.bench --quick: the residual parallel env and a small residual batch
 QUICK_CASES = (CASES[1], CASES[3])

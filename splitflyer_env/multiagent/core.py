@@ -679,6 +679,12 @@ class MultiAgentTaskCore:
             wl.remove_modules(r, k)
 
     @property
+    def term_rows(self) -> np.ndarray:
+        """(R, 2, T_SIZE) the last step's term rows (:mod:`splitflyer_env.task.terms`), the core's
+        own array (read-only use: the shells build their infos from it)."""
+        return self._terms
+
+    @property
     def terms(self) -> dict[str, np.ndarray]:
         """The last step's reward terms (float) and flags (bool), (R, 2) each."""
         tm = self._terms

@@ -122,7 +122,7 @@ class SplitFlyerParallelEnv(ParallelEnv):
         core = self._core
         info = {"mode": self._mode(r), "time": float(core.step_count[r // core.K] * core.dt)}
         if step:
-            row = core._terms[r, k].tolist()
+            row = core.term_rows[r, k].tolist()
             for key, i in TERM_FLOATS:
                 info[key] = row[i]
             for key, i in TERM_FLAGS:
@@ -170,7 +170,7 @@ class SplitFlyerParallelEnv(ParallelEnv):
         rewards = core.reward.reshape(2 * R).tolist()
         terms = core.terminated.reshape(2 * R).tolist()
         truncs = core.truncated.reshape(2 * R).tolist()
-        rows = core._terms.reshape(2 * R, -1).tolist()
+        rows = core.term_rows.reshape(2 * R, -1).tolist()
         obs_rows = core.obs.reshape(2 * R, -1)
         # per robot: its mode and its arena's task time (as _info computes them)
         docked = core.world.docked.tolist()

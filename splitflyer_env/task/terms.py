@@ -46,6 +46,31 @@ TERM_FLOATS = (("reward_tracking", T_TRACK), ("reward_effort", T_EFFORT), ("rewa
 TERM_FLAGS = (("crashed", T_CRASH), ("out_of_arena", T_ARENA), ("flipped", T_FLIP), ("nonfinite", T_NONFINITE))
 COLLISION_FLAG = ("collision", T_COLLISION)
 
+# The rewards table every env's docstring includes (one text, as one function computes them).
+REWARDS_DOC = """\
+Per module (per agent in ``splitflyer_v0``), bounded, from the true state of the body the module
+is on after the step (docked: the quadcopter), computed by :func:`splitflyer_env.task.terms.module_terms`;
+every term is in ``info``:
+
+* ``reward_tracking`` = exp(-|p - p_ref| / tracking_scale), in (0, 1];
+* ``reward_effort`` = -effort_weight * mean(a^2) over the action type's channels of the clipped
+  action (0 holds hover in every action type; the residual types: 0 is the baseline; not the
+  split-request channel), in [-effort_weight, 0];
+* ``reward_tilt`` = -tilt_weight * (1 - z_b . e_3), in [-2 tilt_weight, 0].
+
+``reward = reward_tracking + reward_effort + reward_tilt`` (0 for a non-finite state)."""
+
+
+def include_rewards_doc(doc: str) -> str:
+    """``doc`` with its ``{REWARDS}`` placeholder replaced by :data:`REWARDS_DOC`, indented as the
+    placeholder is."""
+    for line in doc.splitlines():
+        if line.strip() == "{REWARDS}":
+            pad = line[:len(line) - len(line.lstrip())]
+            return doc.replace(line, "\n".join(pad + t if t else t for t in REWARDS_DOC.splitlines()))
+    raise ValueError("no {REWARDS} placeholder line in the docstring")
+
+
 TC_TRACK_SCALE, TC_EFFORT_W, TC_TILT_W, TC_ARENA_X, TC_ARENA_Y, TC_ARENA_Z, TC_COS_TILT = range(7)
 TC_SIZE = 7
 
