@@ -291,6 +291,11 @@ def test_compare_quick_writes_a_report_with_every_column(tmp_path):
             assert f"| {name} |" in text
     assert text.count("(held out: never seen in training)") == 2 * 3
     assert "shared residual PPO" in text and "Multi-agent" in text
+    # the Bicopter-v0 policy on the split modules: every row, with numbers (a split is flown in --quick)
+    assert "### A Bicopter-v0 policy on the split modules" in text
+    for name in ("baseline (residual 0)", *(r[0] for r in compare.TRANSFER_ROWS)):
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"| {name} |"))
+        assert "nan" not in line, line
     for f in ("bicopter_learning_curves.png", "bicopter_trajectory.png", "quadcopter_trajectory.png", "results.csv"):
         assert (tmp_path / f).stat().st_size > 0, f
 
