@@ -444,6 +444,8 @@ class RateConfig:
 
 GROUND_EFFECT_MODELS = ("crazyflie_fit", "cheeseman_bennett")
 CRAZYFLIE_GE_COEFF = 11.36859  # gym-pybullet-drones BaseAviary GND_EFF_COEFF: f (1 + k (R/4h)^2), h >= R (empirical Crazyflie fit)
+AIR_DENSITY = 1.225  # kg/m^3: ISA sea-level standard atmosphere (downwash: momentum theory's rho)
+WAKE_SPREAD_RATE = 0.094  # Pope (2000) Turbulent Flows, Table 5.1: round-jet half-velocity radius r_1/2 = S x (downwash wake)
 CHEESEMAN_BENNETT_MIN_HEIGHT = 0.5  # z/R: Cheeseman & Bennett (1955) T_IGE/T_OGE = 1/(1-(R/4z)^2) held at z = R/2 below (x4/3; it diverges at R/4)
 ROTOR_SPEED_BLEND_THRUST = 1e-3  # N, numerical: below this (0.8 % of hover) omega_r(f) leaves sqrt(f/k_f) (infinite slope at 0) for a C1 quadratic to 0: drag and rotor momentum stay smooth
 
@@ -477,6 +479,11 @@ class PhysicsModel:
             x1.07 at z = R). h, z: height of each rotor above the floor.
         release_with_ground_effect: the launch platform lets go when the vertical force the body
             feels (thrust with ground effect) exceeds the weight, not the bare motor thrust.
+        downwash: the rotor wake of one body pushes on the bodies below it (split modules, the
+            robots of one arena): momentum theory's wake spreading as a turbulent round jet,
+            felt through the rotor-drag law (:mod:`splitflyer_env.downwash`); a between-bodies
+            effect, applied by :class:`~splitflyer_env.world.SplitFlyerWorld` once per control
+            period (a single :class:`~splitflyer_env.sim.Simulator` body has nothing above it).
     """
 
     rotor_inertia: bool = False
@@ -485,6 +492,7 @@ class PhysicsModel:
     ground_effect: bool = False
     ground_effect_model: str = "crazyflie_fit"
     release_with_ground_effect: bool = False
+    downwash: bool = False
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -510,7 +518,7 @@ class PhysicsModel:
     def full(cls) -> PhysicsModel:
         """Every effect on, ground effect by Cheeseman-Bennett."""
         return cls(rotor_inertia=True, rotor_speed_drag=True, asymmetric_motor_lag=True, ground_effect=True,
-                   ground_effect_model="cheeseman_bennett", release_with_ground_effect=True)
+                   ground_effect_model="cheeseman_bennett", release_with_ground_effect=True, downwash=True)
 
     def replace(self, **changes) -> PhysicsModel:
         return dataclasses.replace(self, **changes)
@@ -564,7 +572,8 @@ def parameter_table() -> str:
     rows += [f"| {c} | `{n}` | {v} | {s} |" for c, n, v, s in derived]
     # constants of the optional PhysicsModel effects (module level), source from the comment beside each
     module_src = inspect.getsource(inspect.getmodule(BicopterParams))
-    for name in ("CRAZYFLIE_GE_COEFF", "CHEESEMAN_BENNETT_MIN_HEIGHT", "ROTOR_SPEED_BLEND_THRUST"):
+    for name in ("CRAZYFLIE_GE_COEFF", "CHEESEMAN_BENNETT_MIN_HEIGHT", "ROTOR_SPEED_BLEND_THRUST", "AIR_DENSITY",
+                 "WAKE_SPREAD_RATE"):
         m = re.search(rf"^{name} = ([^#\n]+)#\s*(.+)$", module_src, flags=re.M)
         rows.append(f"| PhysicsModel | `{name}` | {m.group(1).strip()} | {m.group(2).strip()} |")
     h_r = 2 * b.rotor_inertia * b.hover_rotor_speed
@@ -572,6 +581,8 @@ def parameter_table() -> str:
         ("BicopterParams", "motor_tau_up, motor_tau_down", f"{b.motor_tau_up * 1e3:.3g}, {b.motor_tau_down * 1e3:.3g} ms",
          "derived (PhysicsModel.asymmetric_motor_lag): sim_cf's 1:2 ratio, mean kept at motor_tau"),
         ("BicopterParams", "hover_rotor_speed", f"{b.hover_rotor_speed:.4g} rad/s", "derived: sqrt(m g / 2 / k_f)"),
+        ("BicopterParams", "hover induced velocity", f"{math.sqrt(b.weight / 2 / (2 * AIR_DENSITY * math.pi * b.prop_radius ** 2)):.3g} m/s",
+         "derived: momentum theory sqrt(T / (2 rho pi R^2)), T = m g / 2 (PhysicsModel.downwash: the wake leaves at twice it)"),
         ("BicopterParams", "rotor momentum at hover", f"{h_r:.3g} N m s = {h_r / (b.inertia[2] * b.omega_z_star):.1%} of I_z Omega*",
          "derived: 2 I_r omega_hover (PhysicsModel.rotor_inertia)"),
     ]]

@@ -233,6 +233,14 @@ class FlightRig:
         else:
             self.sim.external_force[self.sim._index(worlds)] = force
 
+    def set_external_torque(self, torque, worlds=None) -> None:
+        """Apply an external world-frame torque (N m) about the CoM of the selected worlds, (3,) or
+        (k, 3), held until set again."""
+        if worlds is None:
+            self.sim.external_torque[:] = torque
+        else:
+            self.sim.external_torque[self.sim._index(worlds)] = torque
+
     def set_external_acceleration(self, accel, worlds=None) -> None:
         """:meth:`set_external_force` of ``mass * accel`` (m/s^2, (N, 3) or for ``worlds`` (k, 3)):
         an air-flow disturbance given as the acceleration it would give the body."""

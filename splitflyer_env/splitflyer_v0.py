@@ -175,7 +175,11 @@ nothing the launch platforms would drop). Arguments are validated by the same ta
 (``splitflyer_env.multiagent.core.MA_ARGS``), plus the layout: robots and modules at least their
 collision distance apart, every start and reference inside the arena.
 
-Downwash between modules is not modelled (see :mod:`splitflyer_env.world`).
+Downwash between the bodies of an arena (a module's rotor wake on the module or robot below it)
+is a physics switch, ``PhysicsModel.downwash`` (on in ``physics="full"``, off in ``"paper"``):
+:mod:`splitflyer_env.downwash` (momentum theory's wake spreading as a turbulent round jet, the lower
+rotors losing thrust as in an axial climb), applied by :mod:`splitflyer_env.world` once per control
+period.
 
 ## Built-in baseline
 

@@ -25,19 +25,24 @@ Modelling statements (documented choices):
   ``MODULE_HALF_HEIGHT`` per module, the docked quadcopter one module offset more):
   :meth:`collisions` reports overlapping pairs of a robot's own bodies and of the robots of one
   arena; the envs end the episode for the bodies involved (no contact forces between bodies);
-* downwash of one module on another is **not modelled**: a module's forces do not depend on
-  where the other module is (tested). The rotor-drag law would turn a ~9 m/s far wake into an
-  axial force larger than the module's weight, which is not what a rotor in a wake feels (it
-  loses thrust by inflow), so no law is better than that one here.
+* downwash (``PhysicsModel.downwash``, on in ``"full"``, off in the paper's model): each body's
+  rotor wakes push on the bodies of its arena below them (:mod:`splitflyer_env.downwash`:
+  momentum theory's wake spreading as a turbulent round jet; a rotor in it loses thrust as in an
+  axial climb at constant power), computed from the rotors' positions and thrusts at the start of
+  each control period and held over it as an external force and torque, added to the air-flow
+  disturbance (:meth:`set_external_acceleration`). Off, a module's forces do not depend on where
+  the other module is (tested).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import dynamics
 from ._jit import jit
+from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM
-from .params import QuadParams, RateConfig
+from .params import AIR_DENSITY, QuadParams, RateConfig
 from .rig import FlightRig, Measurement
 from .sensors import SP_DELAY, SensorParams
 from .sim import NonFiniteStateError, quat_to_rot
@@ -67,7 +72,7 @@ class SplitFlyerWorld:
 
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
-                 max_mocap_latency: float | None = None, **sim_kwargs):
+                 max_mocap_latency: float | None = None, robots_per_arena: int = 1, **sim_kwargs):
         params = params if params is not None else QuadParams()
         if not isinstance(params, QuadParams):
             raise ValueError(f"params must be QuadParams, got {type(params).__name__}")
@@ -75,6 +80,12 @@ class SplitFlyerWorld:
             raise ValueError(f"num_robots must be a positive integer, got {num_robots!r}")
         self.params = params
         self.num_robots = R = int(num_robots)
+        if not isinstance(robots_per_arena, (int, np.integer)) or robots_per_arena < 1 or R % robots_per_arena:
+            raise ValueError(f"robots_per_arena must be a positive divisor of num_robots={R}, got {robots_per_arena!r}")
+        self.robots_per_arena = int(robots_per_arena)
+        # PhysicsModel.downwash: the wakes between the bodies of an arena, once per control period
+        self.downwash = bool(getattr(sim_kwargs.get("physics"), "downwash", False))
+        self._air_accel = np.zeros((R, 3))  # set_external_acceleration's value, composed with the downwash
         kw = dict(rates=rates, sensors=sensors, max_mocap_latency=max_mocap_latency, **sim_kwargs)
         self.quad = FlightRig(params, R, rng=quad_rng, **kw)
         self.modules = FlightRig(params.cw, N_MODULES * R, rng=module_rng, **kw)
@@ -154,8 +165,77 @@ class SplitFlyerWorld:
 
     def set_external_acceleration(self, accel, robots=None) -> None:
         """An air-flow force given as the acceleration (m/s^2, world frame) it gives each body of
-        ``robots``: the docked body, and after the split each module (force = its mass x accel)."""
+        ``robots``: the docked body, and after the split each module (force = its mass x accel);
+        with ``PhysicsModel.downwash`` the wakes' forces are added to it at every control period."""
         self._per_robot("accel", accel, robots, "set_external_acceleration")
+        idx = self._idx(robots) if robots is not None else slice(None)
+        self._air_accel[idx] = accel
+
+    # ----------------------------------------------------------------- downwash
+    def _bodies(self):
+        """Every body of every robot as (R, 2) slots of up to 4 rotors: world rotor positions
+        (R, 2, 4, 3), thrusts (R, 2, 4), CoM (R, 2, 3), rotation (R, 2, 3, 3) and which rotors exist
+        (R, 2, 4) bool (none: no body in that slot). Slot 0 is the docked body or the CW module, slot 1
+        the CCW module (split only)."""
+        R = self.num_robots
+        rot_pos = np.zeros((R, N_MODULES, 4, 3))
+        thrust = np.zeros((R, N_MODULES, 4))
+        com = np.zeros((R, N_MODULES, 3))
+        rot = np.tile(np.eye(3), (R, N_MODULES, 1, 1))
+        has_rotor = np.zeros((R, N_MODULES, 4), dtype=bool)
+        for rig, n_rot, rows, slots in ((self.quad, 4, np.flatnonzero(self.docked), None),
+                                        (self.modules, 2, np.flatnonzero((~self.docked[:, None] & self.module_alive).reshape(-1)),
+                                         N_MODULES)):
+            if rows.size == 0:
+                continue
+            sim = rig.sim
+            Rw = sim.rotation[rows]
+            wp = sim.world_params[rows]
+            lever = wp[:, dynamics.WP_ROTORS:dynamics.WP_ROTORS + 4 * n_rot].reshape(-1, n_rot, 4)[:, :, 0:3]
+            r, k = (rows, np.zeros_like(rows)) if slots is None else divmod(rows, slots)
+            com[r, k] = sim.position[rows]
+            rot[r, k] = Rw
+            rot_pos[r, k, :n_rot] = sim.position[rows][:, None, :] + np.einsum("nij,nkj->nki", Rw, lever)
+            thrust[r, k, :n_rot] = sim.thrusts[rows]
+            has_rotor[r, k, :n_rot] = True
+        return rot_pos, thrust, com, rot, has_rotor
+
+    def downwash_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, 2, 3) force and (R, 2, 3) torque about its CoM (world frame, N, N m) that the wakes of
+        the other bodies of its arena put on each body slot (:meth:`_bodies`; zeros where absent):
+        :func:`splitflyer_env.downwash.downwash_forces` summed over every rotor above each rotor."""
+        R, K = self.num_robots, self.robots_per_arena
+        pos, thr, com, rot, has_rotor = self._bodies()
+        A, B = R // K, K * N_MODULES
+        # each body (N = A B lower bodies) below every rotor of its arena but its own (A B 4 upper rotors)
+        P = pos.reshape(A, B, 4, 3)
+        Tq = np.where(has_rotor, thr, 0.0).reshape(A, 1, B, 4)
+        Tq = np.where(~np.eye(B, dtype=bool)[None, :, :, None], Tq, 0.0)  # (A, B_low, B_up, 4): not on itself
+        up = np.broadcast_to(P[:, None], (A, B, B, 4, 3)).reshape(A * B, B * 4, 3)
+        f = downwash_forces(up, Tq.reshape(A * B, B * 4), pos.reshape(-1, 4, 3),
+                            np.where(has_rotor, thr, 0.0).reshape(-1, 4), rot.reshape(-1, 3, 3), self.params.cw.prop_radius)
+        f = f.reshape(R, N_MODULES, 4, 3)
+        f = np.where(has_rotor[..., None], f, 0.0)
+        force = f.sum(axis=2)
+        torque = np.cross(pos - com[:, :, None, :], f).sum(axis=2)
+        return force, torque
+
+    def _apply_downwash(self) -> None:
+        """Write each body's external force (its air acceleration x mass + the wakes' force) and
+        torque (the wakes') for the coming control period (compiled:
+        :func:`splitflyer_env.downwash.arena_downwash`, equal to :meth:`downwash_wrench`)."""
+        R = self.num_robots
+        fq, tq = np.empty((R, 3)), np.empty((R, 3))
+        fm, tm = np.empty((N_MODULES * R, 3)), np.empty((N_MODULES * R, 3))
+        qs, ms = self.quad.sim, self.modules.sim
+        arena_downwash(self.docked.view(np.uint8), self.module_alive.view(np.uint8), self.robots_per_arena, qs.state,
+                       qs.world_params, ms.state, ms.world_params, self.params.cw.prop_radius, AIR_DENSITY, fq, tq, fm, tm)
+        fq += qs.mass[:, None] * self._air_accel
+        fm += ms.mass[:, None] * np.repeat(self._air_accel, N_MODULES, axis=0)
+        self.quad.set_external_force(fq)
+        self.quad.set_external_torque(tq)
+        self.modules.set_external_force(fm)
+        self.modules.set_external_torque(tm)
 
     # ----------------------------------------------------------------- reset
     def reset_docked(self, robots, **state) -> None:
@@ -281,6 +361,8 @@ class SplitFlyerWorld:
     def _run(self, quad_call, module_call) -> np.ndarray:
         """Run each rig's control period if any of its rows is active; (R, 2) non-finite flags."""
         bad = np.zeros((self.num_robots, N_MODULES), dtype=bool)
+        if self.downwash:
+            self._apply_downwash()
         if self.quad.sim.active.any():
             try:
                 quad_call()

@@ -12,6 +12,7 @@ import numpy as np
 
 from .. import splitflyer_v0
 from ..multiagent.vector import SplitFlyerMultiAgentVectorEnv
+from ..params import PhysicsModel
 
 AIRBORNE = 0.1  # m: a bicopter counts as airborne above this CoM height (resting height 2 cm)
 FAILURES = ("crashed", "out_of_arena", "flipped", "collision", "nonfinite")
@@ -133,6 +134,8 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
     """The report's multi-agent section (Markdown) and its figure ``midair_split.png``."""
     mid = midair_success(episodes, seed=seed)
     nominal = midair_success(episodes, seed=seed, domain_randomization=False)
+    # the same arenas with the wakes between the modules on (PhysicsModel.downwash, splitflyer_env.downwash)
+    wakes = midair_success(episodes, seed=seed, physics=PhysicsModel.paper().replace(downwash=True))
     example = fly("midair", seed=seed)
     os.makedirs(out_dir, exist_ok=True)
     midair_figure(example, os.path.join(out_dir, "midair_split.png"))
@@ -142,7 +145,8 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
         fails = seq["terminated"] or "none"
         rows.append(f"| sequential experiment (`split=\"ground\"`, seed {seed}): both bicopters airborne together "
                     f"| > 20 s | {seq['airborne_together_s']:.1f} s; terminated: {fails} |")
-    for name, r in (("domain randomisation", mid), ("nominal parameters", nominal)):
+    for name, r in (("domain randomisation", mid), ("nominal parameters", nominal),
+                    ("domain randomisation, downwash on (`PhysicsModel.downwash`)", wakes)):
         rows.append(f"| mid-air split (`split=\"midair\"`, release at 3 s, 10-s episodes), {name}, "
                     f"{r['episodes']} episodes, seeds {seed}-{seed + r['episodes'] - 1} | not flown (future work) | "
                     f"success {r['successes']}/{r['episodes']} = {100 * r['success_rate']:.0f} %; failures "

@@ -9,6 +9,7 @@ import argparse
 import numpy as np
 
 from ..bench import best_rate
+from ..params import PhysicsModel
 
 CASES = (
     ("marl parallel_env thrust_torque 1 arena   env-steps/s", dict(action_type="thrust_torque", split="never"), None),
@@ -16,6 +17,11 @@ CASES = (
     ("marl vector thrust_torque 1024 x 2 agents world-steps/s", dict(action_type="thrust_torque", split="never"), 1024),
     ("marl vector residual      1024 x 2 agents world-steps/s", dict(action_type="residual", split="never"), 1024),
     ("marl vector residual midair 1024 x 2 agents world-steps/s", dict(action_type="residual", split="midair"), 1024),
+    ("marl vector residual midair downwash 1024 x 2 agents world-steps/s",
+     dict(action_type="residual", split="midair", physics=PhysicsModel.paper().replace(downwash=True)), 1024),
+    ("marl parallel_env residual midair downwash 1 arena env-steps/s",
+     dict(action_type="residual", split="midair", physics=PhysicsModel.paper().replace(downwash=True)), None),
+    ("marl parallel_env residual midair 1 arena env-steps/s", dict(action_type="residual", split="midair"), None),
     ("marl parallel_env residual_acceleration 1 arena env-steps/s", dict(action_type="residual_acceleration",
                                                                         split="never"), None),
     ("marl vector residual_acceleration 1024 x 2 agents world-steps/s", dict(action_type="residual_acceleration",

@@ -256,7 +256,7 @@ class MultiAgentTaskCore:
         self.module_noise = PerWorldNormal(N_MODULES * R)
         self.world = SplitFlyerWorld(p, R, rates=cfg.rates, sensors=cfg.sensors, quad_rng=self.quad_noise,
                                      module_rng=self.module_noise, max_mocap_latency=max_latency,
-                                     ground_effect=cfg.ground_effect, physics=cfg.physics)
+                                     robots_per_arena=self.K, ground_effect=cfg.ground_effect, physics=cfg.physics)
         self.modules = (p.cw, p.ccw)
         self.module_dz = np.array(p.module_positions)[:, 2]  # (2,) module CoM heights in the docked body, m
         self.rest_quad = rest_height(p)
