@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 from ._jit import jit
-from .dynamics import STATE_DIM, WP_ROTORS, _rot
+from .dynamics import STATE_DIM, WP_MASS, WP_ROTORS, _rot
 from .params import AIR_DENSITY, WAKE_SPREAD_RATE
 
 _jit = jit()
@@ -123,13 +123,15 @@ def _climb_ratio_1(y):
 
 
 @_jit
-def arena_downwash(docked, alive, per_arena, xq, wpq, xm, wpm, prop_radius, rho, force_q, torque_q, force_m, torque_m):
+def arena_downwash(docked, alive, per_arena, xq, wpq, xm, wpm, air_accel, prop_radius, rho, force_q, torque_q, force_m,
+                   torque_m):
     """The wakes' force and torque (world frame, about each CoM) on every body of R robots, arenas
     of ``per_arena`` consecutive robots: :func:`downwash_forces` (the numpy reference) for every pair
     of bodies of an arena, in one compiled pass. ``docked`` (R,) uint8, ``alive`` (R, 2) uint8 (split
     modules simulated); ``xq`` (R, 17) / ``wpq`` quadcopter states and parameter rows, ``xm``
     (2R, 15) / ``wpm`` the modules'; writes ``force_q``, ``torque_q`` (R, 3), ``force_m``,
-    ``torque_m`` (2R, 3) (zeros where a body feels nothing or is absent)."""
+    ``torque_m`` (2R, 3): the wakes' wrench plus each body's mass x ``air_accel`` (R, 3) of its robot
+    (the air-flow disturbance), on every body row (docked or not)."""
     R = docked.shape[0]
     pos = np.zeros((R, 2, 4, 3))
     thr = np.zeros((R, 2, 4))
@@ -161,10 +163,10 @@ def arena_downwash(docked, alive, per_arena, xq, wpq, xm, wpm, prop_radius, rho,
                     pos[r, k, j, i] = s
     for r in range(R):
         for i in range(3):
-            force_q[r, i] = 0.0
+            force_q[r, i] = wpq[r, WP_MASS] * air_accel[r, i]
             torque_q[r, i] = 0.0
-            force_m[2 * r, i] = 0.0
-            force_m[2 * r + 1, i] = 0.0
+            force_m[2 * r, i] = wpm[2 * r, WP_MASS] * air_accel[r, i]
+            force_m[2 * r + 1, i] = wpm[2 * r + 1, WP_MASS] * air_accel[r, i]
             torque_m[2 * r, i] = 0.0
             torque_m[2 * r + 1, i] = 0.0
     area = math.pi * prop_radius * prop_radius

@@ -70,6 +70,8 @@ class SplitFlyerWorld:
     ``modules`` the two rigs.
     """
 
+    _STATE_CONSTANTS = ("_dw_out",)  # scratch of the downwash kernel (written whole before it is read)
+
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
                  max_mocap_latency: float | None = None, robots_per_arena: int = 1, **sim_kwargs):
@@ -86,6 +88,8 @@ class SplitFlyerWorld:
         # PhysicsModel.downwash: the wakes between the bodies of an arena, once per control period
         self.downwash = bool(getattr(sim_kwargs.get("physics"), "downwash", False))
         self._air_accel = np.zeros((R, 3))  # set_external_acceleration's value, composed with the downwash
+        # the downwash kernel's outputs (scratch: written whole before each control period)
+        self._dw_out = (np.zeros((R, 3)), np.zeros((R, 3)), np.zeros((2 * R, 3)), np.zeros((2 * R, 3)))
         kw = dict(rates=rates, sensors=sensors, max_mocap_latency=max_mocap_latency, **sim_kwargs)
         self.quad = FlightRig(params, R, rng=quad_rng, **kw)
         self.modules = FlightRig(params.cw, N_MODULES * R, rng=module_rng, **kw)
@@ -224,14 +228,11 @@ class SplitFlyerWorld:
         """Write each body's external force (its air acceleration x mass + the wakes' force) and
         torque (the wakes') for the coming control period (compiled:
         :func:`splitflyer_env.downwash.arena_downwash`, equal to :meth:`downwash_wrench`)."""
-        R = self.num_robots
-        fq, tq = np.empty((R, 3)), np.empty((R, 3))
-        fm, tm = np.empty((N_MODULES * R, 3)), np.empty((N_MODULES * R, 3))
+        fq, tq, fm, tm = self._dw_out
         qs, ms = self.quad.sim, self.modules.sim
         arena_downwash(self.docked.view(np.uint8), self.module_alive.view(np.uint8), self.robots_per_arena, qs.state,
-                       qs.world_params, ms.state, ms.world_params, self.params.cw.prop_radius, AIR_DENSITY, fq, tq, fm, tm)
-        fq += qs.mass[:, None] * self._air_accel
-        fm += ms.mass[:, None] * np.repeat(self._air_accel, N_MODULES, axis=0)
+                       qs.world_params, ms.state, ms.world_params, self._air_accel, self.params.cw.prop_radius,
+                       AIR_DENSITY, fq, tq, fm, tm)
         self.quad.set_external_force(fq)
         self.quad.set_external_torque(tq)
         self.modules.set_external_force(fm)
