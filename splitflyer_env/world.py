@@ -40,6 +40,7 @@ import numpy as np
 
 from . import dynamics
 from ._jit import jit
+from .dock import LatchParams, dock_module_states, latch_conditions, redocked_params
 from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM
 from .params import AIR_DENSITY, QuadParams, RateConfig
@@ -99,6 +100,11 @@ class SplitFlyerWorld:
         self.module_pos = np.stack(params.module_positions)  # (2, 3) module CoM in the quad body frame
         self.docked = np.ones(R, dtype=bool)
         self.module_alive = np.zeros((R, N_MODULES), dtype=bool)
+        # each robot's parameters (set_robot_params) and whether its docked body has the attachment:
+        # re-docked (dock), it is the two modules only (splitflyer_env.dock.redocked_params)
+        self.robot_params: list[QuadParams] = [params] * R
+        self.has_attachment = np.ones(R, dtype=bool)
+        self.latch = LatchParams()
         self.attachment_position = np.zeros((R, 3))
         self.attachment_velocity = np.zeros((R, 3))
         self.split_time = np.full(R, np.nan)  # s of simulated time at the split (NaN: not split)
@@ -142,6 +148,9 @@ class SplitFlyerWorld:
         self.quad.set_params(params, idx)
         self.modules.set_params(params.cw, N_MODULES * idx)
         self.modules.set_params(params.ccw, N_MODULES * idx + 1)
+        for r in idx:
+            self.robot_params[int(r)] = params
+        self.has_attachment[idx] = True
 
     def set_sensor_params(self, sensors, robots) -> None:
         """Sensor parameters of ``robots``: the docked body's rig and both modules' boards."""
@@ -242,6 +251,9 @@ class SplitFlyerWorld:
     def reset_docked(self, robots, **state) -> None:
         """Start ``robots`` docked; ``state`` as :meth:`FlightRig.reset` (quadcopter body)."""
         idx = self._idx(robots)
+        for r in idx[~self.has_attachment[idx]]:  # a re-docked body gets its attachment back
+            self.quad.set_params(self.robot_params[int(r)], [int(r)])
+        self.has_attachment[idx] = True
         self.docked[idx] = True
         self.module_alive[idx] = False
         self.split_time[idx] = np.nan
@@ -254,6 +266,9 @@ class SplitFlyerWorld:
         """Start ``robots`` as two separate bicopters; ``state`` values are per module row
         ((2k, ...) arrays for rows :meth:`rows`, or one value for all), as :meth:`FlightRig.reset`."""
         idx = self._idx(robots)
+        for r in idx[~self.has_attachment[idx]]:
+            self.quad.set_params(self.robot_params[int(r)], [int(r)])
+        self.has_attachment[idx] = True
         self.docked[idx] = False
         self.module_alive[idx] = True
         self.split_time[idx] = 0.0
@@ -297,6 +312,10 @@ class SplitFlyerWorld:
         q, m = self.quad, self.modules
         rows = self.rows(idx)
         parts = split_quad_state(q.sim.state[idx], self.params)
+        bare = ~self.has_attachment[idx]  # re-docked bodies: the two modules only, nothing falls this time
+        if bare.any():
+            bare_parts = split_quad_state(q.sim.state[idx[bare]], redocked_params(self.params))
+            parts.cw[bare], parts.ccw[bare] = bare_parts.cw, bare_parts.ccw
         x = np.empty((idx.size, N_MODULES, STATE_DIM + 2))
         x[:, 0], x[:, 1] = parts.cw, parts.ccw
         m.sim.state[rows] = x.reshape(-1, STATE_DIM + 2)
@@ -327,11 +346,66 @@ class SplitFlyerWorld:
         m._last_pos[rows] = (q._last_pos[idx][:, None, :] + offset).reshape(-1, 3)
         m._vel[rows] = np.repeat(q._vel[idx], N_MODULES, axis=0)  # omega x r (< 1 cm/s here) neglected
         m._fresh[rows] = np.repeat(q._fresh[idx], N_MODULES)
-        self.attachment_position[idx] = parts.attachment_position
-        self.attachment_velocity[idx] = parts.attachment_velocity
+        fell = idx[~bare]
+        self.attachment_position[fell] = parts.attachment_position[~bare]
+        self.attachment_velocity[fell] = parts.attachment_velocity[~bare]
         self.split_time[idx] = q.sim.time[idx]
         self.docked[idx] = False
         self.module_alive[idx] = True
+        self._sync_active()
+
+    def latch_conditions(self) -> dict:
+        """Each docking-latch condition (:data:`splitflyer_env.dock.LATCH_CONDITIONS`, tolerances
+        ``self.latch``) of every robot, (R,) bool each, and ``"ready"``: all of them and both modules
+        of a split robot simulated (docked robots: False)."""
+        R = self.num_robots
+        x = self.modules.sim.state.reshape(R, N_MODULES, -1)
+        out = latch_conditions(x[:, 0], x[:, 1], redocked_params(self.params), self.latch)
+        out["ready"] = out["ready"] & ~self.docked & self.module_alive.all(axis=1)
+        return out
+
+    def dock(self, robots) -> None:
+        """Latch the two modules of the split ``robots`` (both simulated) into one docked body.
+
+        Body: :func:`splitflyer_env.dock.dock_module_states` (inelastic: momenta conserved, the
+        relative spin absorbed by the clutch) into the robot's re-docked body (no attachment, its
+        derived parameters). Boards: quad board k is module k's board (gyro bias and sample
+        re-expressed in the quadcopter frame, fused yaw and its history kept). Ground station: the
+        motion capture tracks a new rigid body (the docked markers), so its delay line and velocity
+        filter restart as at a reset (a modelling choice). The flight software's boards are the
+        caller's (``ModuleFlightSoftware.dock``). Robots docked already or with a module gone are
+        ignored."""
+        idx = self._idx(robots)
+        idx = idx[~self.docked[idx] & self.module_alive[idx].all(axis=1)]
+        if idx.size == 0:
+            return
+        q, m = self.quad, self.modules
+        rows = self.rows(idx)
+        xm = m.sim.state[rows].reshape(idx.size, N_MODULES, -1)
+        for r in idx:
+            q.set_params(redocked_params(self.robot_params[int(r)]), [int(r)])
+        x = np.empty((idx.size, STATE_DIM + 4))
+        for j, r in enumerate(idx):  # each robot's own (possibly randomised) modules
+            x[j] = dock_module_states(xm[j:j + 1, 0], xm[j:j + 1, 1], redocked_params(self.robot_params[int(r)]))[0]
+        q.sim.state[idx] = x
+        q.sim._plat[idx] = 0.0
+        q.sim._diag[idx] = 0.0
+        q.sim._diag[idx, 0] = m.sim.time[rows].reshape(idx.size, N_MODULES).max(axis=1)
+        q.sim._diag[idx, 2] = 1.0  # released (no platform)
+        q.sim._ext[idx] = m.sim._ext[rows[::N_MODULES]]
+        rot = self.module_rot
+        mb = m._bias[rows, 0].reshape(idx.size, N_MODULES, 3)
+        mg = m._gyro[rows, 0].reshape(idx.size, N_MODULES, 3)
+        q._bias[idx] = np.einsum("kij,rkj->rki", rot, mb)
+        q._gyro[idx] = np.einsum("kij,rkj->rki", rot, mg)
+        q._psi[idx] = m._psi[rows, 0].reshape(idx.size, N_MODULES)
+        q._psi_hist[:, idx, :] = m._psi_hist[:, rows, 0].reshape(m._psi_hist.shape[0], idx.size, N_MODULES)
+        q._sp[idx] = m._sp[rows[::N_MODULES]]
+        q._fresh[idx] = 1
+        q._vel[idx] = 0.0
+        self.has_attachment[idx] = False
+        self.docked[idx] = True
+        self.module_alive[idx] = False
         self._sync_active()
 
     def remove_modules(self, robots, modules) -> None:

@@ -186,3 +186,120 @@ def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="vertical_tolerance must be a positive"):
         LatchParams(vertical_tolerance=0.0)
     assert redocked_params(QuadParams()).mass == pytest.approx(QuadParams().mass - QuadParams().attachment_mass)
+
+
+# ====================================================================== in the world
+def _world(n=1, **kw):
+    from splitflyer_env.sensors import SensorParams
+    from splitflyer_env.world import SplitFlyerWorld
+
+    return SplitFlyerWorld(QuadParams(), n, sensors=SensorParams.noiseless(), quad_rng=np.random.default_rng(0),
+                           module_rng=np.random.default_rng(1), **kw)
+
+
+def test_world_split_then_dock_returns_the_docked_body():
+    """A robot hovering (moving, turning) splits and re-docks at once: the docked body's state is the
+    one before the split (the attachment fell, and sits at the middle: nothing moves), its rig now
+    has the re-docked body's parameters (no attachment), the latch was ready, the boards carry back
+    their bias (re-expressed in the quadcopter frame) and fused yaw; a new episode restores the
+    attachment."""
+    qp = QuadParams()
+    w = _world()
+    w.reset_docked([0], position=(0.1, -0.2, 1.2), velocity=(0.1, 0.0, -0.05), body_rates=(0.02, -0.01, 0.3),
+                   thrusts=(qp.weight / 4,) * 4)
+    bias = np.array([[0.01, -0.02, 0.005], [0.0, 0.03, -0.01]])
+    w.quad._bias[0] = bias
+    x0 = w.quad.sim.state[0].copy()
+    psi0 = w.quad._psi[0].copy()
+    w.split([0])
+    assert w.latch_conditions()["ready"][0]
+    w.dock([0])
+    assert w.docked[0] and not w.module_alive[0].any() and not w.has_attachment[0]
+    x1 = w.quad.sim.state[0]
+    np.testing.assert_allclose(x1[0:6], x0[0:6], atol=1e-12)
+    assert abs(abs(x1[6:10] @ x0[6:10]) - 1.0) < 1e-12
+    np.testing.assert_allclose(x1[10:], x0[10:], atol=1e-10)
+    assert w.quad.mass[0] == pytest.approx(qp.mass - qp.attachment_mass)
+    np.testing.assert_allclose(w.quad._bias[0], bias, atol=1e-15)
+    np.testing.assert_array_equal(w.quad._psi[0], psi0)
+    assert w.latch_conditions()["ready"].sum() == 0  # docked: nothing to latch
+    w.reset_docked([0], position=(0.0, 0.0, 1.0))
+    assert w.has_attachment[0] and w.quad.mass[0] == pytest.approx(qp.mass)
+
+
+def test_world_docking_of_counter_rotating_modules():
+    """Split robot, its modules spinning at +35 / -35 rad/s and latched: the docked body's yaw rate is
+    near zero (equal modules), linear and angular momentum carry over; a robot whose modules are
+    apart is not ready and dock() of a docked robot does nothing."""
+    w = _world(2)
+    w.reset_docked([0, 1], position=np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 1.0]]))
+    w.split([0, 1])
+    x = w.modules.sim.state
+    x[0, 12], x[1, 12] = 35.0, -35.0
+    x[2:4, 0] += [0.0, 0.5]  # robot 1: the CCW module 0.5 m away
+    ready = w.latch_conditions()["ready"]
+    assert ready.tolist() == [True, False]
+    P0 = QuadParams().cw.mass * (x[0, 3:6] + x[1, 3:6])
+    w.dock([0, 1])  # robot 1 is not latched: dock() docks it anyway (the caller checks the latch)
+    assert w.docked.tolist() == [True, True]
+    d = w.quad.sim.state[0]
+    assert abs(d[12]) < 1e-9
+    np.testing.assert_allclose(w.quad.mass[0] * d[3:6], P0, atol=1e-15)
+    before = w.quad.sim.state.copy()
+    w.dock([0])
+    np.testing.assert_array_equal(w.quad.sim.state, before)
+
+
+def test_world_batched_equals_single_through_a_docking():
+    """Robot 1 of a batch of three splits, flies, docks and flies on exactly as a world of one
+    robot doing the same; the other robots are untouched by its docking."""
+    def run(n, r):
+        w = _world(n)
+        pos = np.array([[0.0, 2.0 * (k - r), 1.0] for k in range(n)])  # robot r at the same point
+        w.reset_docked(np.arange(n), position=pos, thrusts=np.full((n, 4), QuadParams().weight / 4))
+        hover = np.full((n, 2, 2), QuadParams().weight / 4)
+        out = []
+        for step in range(40):
+            if step == 5:
+                w.split([r])
+            if step == 15:
+                w.dock([r])
+            if w.docked[r]:
+                w.step_motors(hover)
+            else:
+                w.step_motors(np.full((n, 2, 2), QuadParams().cw.weight / 2))
+            out.append(w.quad.sim.state[r].copy() if w.docked[r] else w.modules.sim.state[2 * r:2 * r + 2].ravel())
+        return out, w
+
+    single, _ = run(1, 0)
+    batch, wb = run(3, 1)
+    for a, b in zip(single, batch):
+        np.testing.assert_array_equal(a, b)
+    assert wb.has_attachment.tolist() == [True, False, True]
+
+
+def test_world_state_restore_through_a_docking():
+    """A snapshot taken split, before the docking, replays the docking and the flight after it bit
+    for bit (the re-docked parameters and the attachment flag are state too)."""
+    from splitflyer_env._snapshot import capture, restore
+
+    w = _world()
+    w.reset_docked([0], position=(0.0, 0.0, 1.0), thrusts=(QuadParams().weight / 4,) * 4)
+    w.split([0])
+    for _ in range(3):
+        w.step_motors(np.full((1, 2, 2), QuadParams().cw.weight / 2))
+    snap = capture(w)
+
+    def run():
+        out = []
+        for step in range(30):
+            if step == 2:
+                w.dock([0])
+            w.step_motors(np.full((1, 2, 2), QuadParams().weight / 4 if w.docked[0] else QuadParams().cw.weight / 2))
+            out.append(np.concatenate([w.quad.sim.state[0], w.modules.sim.state.ravel(), w.quad.mass]))
+        return np.array(out)
+
+    ref = run()
+    restore(w, snap, "world")
+    assert not w.docked[0] and w.has_attachment[0]
+    np.testing.assert_array_equal(run(), ref)

@@ -187,6 +187,15 @@ class ModuleFlightSoftware:
             self._i[idx, FW.I_MODE] = QUAD
         self._b[idx, FW.B_RELEASED] = True
 
+    def dock(self, worlds) -> None:
+        """The module has latched onto its partner in ``worlds`` (a re-docking,
+        :meth:`splitflyer_env.world.SplitFlyerWorld.dock`). Its board knows (it closed the latch),
+        so it restarts as at power-up in the docked configuration (:meth:`reset`: the quadcopter
+        law, fresh integrators and attitude estimate, mode detection re-armed). It does not need
+        the paper's take-off detection to tell: that reads the yaw rate, and the clutch leaves the
+        docked body near zero yaw rate whichever law is right, so the latch is the better sensor."""
+        self.reset(worlds)
+
     # ----------------------------------------------------------------- ground-station tick
     def ground_tick(self, view: Measurement, gyro_z, p_d, v_d, a_d, yaw_d=0.0, armed=True, worlds=None,
                     body_view: Measurement | None = None, nonfinite: str = "raise", body_attitude=None):
