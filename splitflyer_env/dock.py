@@ -4,7 +4,9 @@ The paper's future work is "an automated detachment mechanism, with a possibilit
 re-docking". Two modules of one robot dock when they are in the docked configuration within the
 latch's tolerances (:class:`LatchParams`, :func:`latch_conditions`): the CW module on top at the
 docked vertical offset, horizontally aligned, slowly closing, both nearly upright, their relative
-yaw at one of the latch's 90 deg detents. The latch then snaps them into the docked configuration
+yaw at the latch's keyed detent (the CCW module turned +90 deg from the CW one, the quadcopter's
+configuration: a 180 deg turn would swap its propellers and its board's heading, which the boards'
+firmware does not know about, so the latch is keyed to one orientation). The latch then snaps them into the docked configuration
 and a clutch absorbs their relative motion (they counter-rotate at about +35 and -35 rad/s): the
 merge is perfectly inelastic (:func:`dock_module_states`), linear momentum and angular momentum
 about the common centre of mass conserved, kinetic energy lost. The attachment fell at the split,
@@ -41,22 +43,22 @@ class LatchParams:
         horizontal_tolerance: m, horizontal distance between the two modules' docked positions.
         relative_speed: m/s, |v_cw - v_ccw| of the two centres of mass at the latch.
         max_tilt: rad, tilt of each module's thrust axis from the vertical.
-        yaw_tolerance: rad, relative yaw from the nearest of the latch's 90 deg detents.
+        yaw_tolerance: rad, relative yaw from the latch's keyed detent (the docked configuration).
     """
 
-    vertical_tolerance: float = 0.005  # modelling choice: a 5 mm lead-in of the latch's guide, 1/9 of the 45 mm module offset
-    horizontal_tolerance: float = 0.01  # modelling choice: a 10 mm guide cone, 1/6 of the 60 mm arm
-    relative_speed: float = 0.3  # modelling choice: 0.3 m/s closing, a gentle contact (the contact model's crash speed is 1 m/s)
-    max_tilt: float = 0.15  # modelling choice: rad (8.6 deg), the hover attitude's noise and wobble well inside it
-    yaw_tolerance: float = math.radians(10.0)  # modelling choice: the detents' chamfer; 4 detents at 90 deg (the modules cross at 90 deg)
+    vertical_tolerance: float = 0.01  # modelling choice: the 10 mm lead-in of the latch's guide funnel (the module offset is 45 mm)
+    horizontal_tolerance: float = 0.03  # modelling choice: a guide funnel of half the 60 mm arm under the upper module
+    relative_speed: float = 0.5  # modelling choice: half the contact model's 1 m/s crash speed: a contact the latch survives
+    max_tilt: float = 0.25  # modelling choice: rad (14 deg), the funnel's cone; a spinning bicopter's hover wobble stays inside it
+    yaw_tolerance: float = math.radians(15.0)  # modelling choice: the keyed detent's chamfer (the spins bring it round every 90 ms)
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"LatchParams.{f.name} must be a positive finite number, got {v!r}")
-        if self.yaw_tolerance >= math.pi / 4:
-            raise ValueError(f"LatchParams.yaw_tolerance must be below pi/4 (half the 90 deg between detents), "
+        if self.yaw_tolerance >= math.pi / 2:
+            raise ValueError(f"LatchParams.yaw_tolerance must be below pi/2 (the modules must cross), "
                              f"got {self.yaw_tolerance!r}")
         if self.max_tilt >= math.pi / 2:
             raise ValueError(f"LatchParams.max_tilt must be below pi/2, got {self.max_tilt!r}")
@@ -110,12 +112,11 @@ def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams
         "tilt": (Ra[:, 2, 2] >= math.cos(latch.max_tilt)) & (Rb[:, 2, 2] >= math.cos(latch.max_tilt)),
     }
     # relative yaw: the CCW module's x axis seen in the docked frame the CW module defines, against
-    # the docked rotation rot_ccw, modulo the latch's 90 deg detents
+    # the docked rotation rot_ccw (the keyed detent)
     Rd = _docked_frame(Ra, params)
     rel = np.einsum("nji,njk->nik", Rd, Rb) @ params.module_rotations[1].T  # identity when aligned
     yaw = np.arctan2(rel[:, 1, 0], rel[:, 0, 0])
-    off = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4  # distance to the nearest detent
-    out["yaw"] = np.abs(off) <= latch.yaw_tolerance
+    out["yaw"] = np.abs(yaw) <= latch.yaw_tolerance
     out["ready"] = np.logical_and.reduce([out[c] for c in LATCH_CONDITIONS])
     return out
 

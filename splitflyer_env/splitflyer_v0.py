@@ -49,6 +49,20 @@ The engine is :class:`~splitflyer_env.world.SplitFlyerWorld`.
   (26 s). Episode 44 s.
 * ``"never"``: docked all episode (hover); ``"start_split"``: two bicopters from the first
   step, each hovering at its own point, spinning at U(0.9, 1.1) Omega_z*.
+* ``"midair_redock"``: as ``"midair"``, then 1 s at the own hover points and the **re-docking**
+  (episode 16.5 s); ``"start_split_dock"``: as ``"start_split"``, 1 s at the own points, then the
+  re-docking (episode 8.5 s). The return (the baseline docking strategy, in the references every
+  module's software tracks): in 2 s (minimum jerk) the upper CW module flies to its docked point
+  ``hover_position + module offset`` and holds; the lower CCW module flies to 0.25 m below its
+  docked point (out of the strongest wake) and rises at 0.1 m/s to it; both keep their bicopter
+  law and their spin. The latch (:class:`splitflyer_env.dock.LatchParams`: 10 mm vertically, 30 mm
+  horizontally, 0.5 m/s relative speed, 14 deg tilt, 15 deg of its keyed yaw detent, each a
+  stated modelling choice) catches them from the start of the return on: the inelastic merge of
+  :mod:`splitflyer_env.dock` (momenta conserved, the counter-rotation absorbed by a clutch) into
+  the two-module body without the attachment. Both boards then restart on the quadcopter law
+  (they closed the latch themselves; the paper's take-off detection reads the yaw rate, which the
+  clutch has just brought near zero, so the latch is the better sensor) and the robot hovers at
+  ``hover_position`` holding the heading it docked at. No second split follows.
 
 ## Action Space
 
@@ -127,14 +141,22 @@ M_y) / (T_h, l f_max / 2, l f_max / 2) with the quadcopter's T_h = m_quad g.
 
 {REWARDS}
 
+Re-docking schedules add ``reward_docking``: ``DOCKING_BONUS`` (10) to both agents of a robot in
+the step it re-docks (0 otherwise); the approach itself is rewarded by the tracking term, whose
+reference is the docking approach above. ``info["redocked"]``: the robot has re-docked in this
+episode (the docking success); ``info["mode"]`` goes ``"split"`` -> ``"docked"`` and the
+observation's mode entry back to 0 (time to the split: -1).
+
 ## Episode End
 
 Termination of an agent: its body crashes (a foot faster than 1 m/s into the floor), leaves the
 arena, flips past ``max_tilt``, collides with another body (upright cylinders, see
 :mod:`splitflyer_env.world`; no contact forces are simulated) or goes non-finite. Docked, both
 agents end together (one body); split, a terminated module leaves the simulation and its partner
-flies on. Truncation: ``episode_length`` (default 10 s, ground 44 s). Done agents leave
-``env.agents``.
+flies on. In the re-docking schedules two modules that meet the latch's conditions dock (no
+collision); one that meets the other without them (closer than 30 mm vertically, inside the
+collision radius) collides. Truncation: ``episode_length`` (default 10 s, ground 44 s,
+midair_redock 16.5 s, start_split_dock 8.5 s). Done agents leave ``env.agents``.
 
 ## Arguments
 

@@ -162,12 +162,14 @@ def test_each_latch_condition_at_its_tolerance(condition):
     assert all(outside[c].all() for c in LATCH_CONDITIONS if c != condition)
 
 
-def test_latch_detents_and_the_upper_module():
-    """The latch has four 90 deg detents: the CCW module turned by 90 deg more is ready again; the
-    CCW module on top (the docked offset upside down) is not."""
+def test_latch_detent_is_keyed_and_the_upper_module():
+    """The latch is keyed to the docked configuration: the CCW module turned by a full turn is ready
+    again, by 90 or 180 deg more it is not (its propellers and board would sit rotated); the CCW
+    module on top (the docked offset upside down) is not."""
     a, b = _aligned_pair()
-    assert latch_conditions(a, _yawed(b, math.pi / 2), QP)["ready"].all()
-    assert not latch_conditions(a, _yawed(b, math.pi / 4), QP)["yaw"].any()
+    assert latch_conditions(a, _yawed(b, 2 * math.pi), QP)["ready"].all()
+    for turn in (math.pi / 2, math.pi, -math.pi / 2):
+        assert not latch_conditions(a, _yawed(b, turn), QP)["yaw"].any(), turn
     swapped_a, swapped_b = a.copy(), b.copy()
     swapped_a[:, 2], swapped_b[:, 2] = b[:, 2], a[:, 2]
     assert not latch_conditions(swapped_a, swapped_b, QP)["vertical"].any()
@@ -181,8 +183,8 @@ def test_bad_inputs_are_named():
     bad[0, 0] = np.nan
     with pytest.raises(ValueError, match="ccw_state contains non-finite"):
         dock_module_states(a, bad, QP)
-    with pytest.raises(ValueError, match="yaw_tolerance must be below pi/4"):
-        LatchParams(yaw_tolerance=1.0)
+    with pytest.raises(ValueError, match="yaw_tolerance must be below pi/2"):
+        LatchParams(yaw_tolerance=1.6)
     with pytest.raises(ValueError, match="vertical_tolerance must be a positive"):
         LatchParams(vertical_tolerance=0.0)
     assert redocked_params(QuadParams()).mass == pytest.approx(QuadParams().mass - QuadParams().attachment_mass)

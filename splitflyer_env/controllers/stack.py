@@ -288,15 +288,16 @@ class ModuleFlightSoftware:
         return self._all
 
     def tick_rows(self, rows, pos, vel, rot, xi, gyro, ref, gyro_z=None, armed=None, placeholder: bool = True,
-                  cmd=None) -> np.ndarray | None:
+                  cmd=None, yaw_d=None) -> np.ndarray | None:
         """:meth:`tick_arrays` with the envs' defaults: the detector reads ``gyro[:, 0, 2]``
-        (``gyro_z`` None), yaw set point 0, ``armed`` None = all armed, no quad-frame rotation;
-        ``rows`` None = every world. Returns the (k,) placeholder mask (scratch) or None."""
+        (``gyro_z`` None), yaw set point 0 (``yaw_d`` None; else (k,) rad, C-contiguous), ``armed``
+        None = all armed, no quad-frame rotation; ``rows`` None = every world. Returns the (k,)
+        placeholder mask (scratch) or None."""
         rows = self._all if rows is None else rows
         k = rows.shape[0]
         return self.tick_arrays(rows, pos, vel, rot, xi, gyro, self._no_det if gyro_z is None else gyro_z, ref,
-                                self._yaw0, self._ones[:k] if armed is None else armed, self._no_body, placeholder,
-                                cmd)
+                                self._yaw0 if yaw_d is None else yaw_d, self._ones[:k] if armed is None else armed,
+                                self._no_body, placeholder, cmd)
 
     def set_residual(self, du, worlds=None) -> None:
         """The residual hook (:attr:`residual`) of the selected worlds := ``du`` ((4,) / (k, 4), or

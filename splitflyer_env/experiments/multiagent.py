@@ -100,6 +100,76 @@ def midair_success(num_episodes: int = 100, seed: int = 0, domain_randomization=
                 final_error_median=float(np.nanmedian(final_err[ok])) if ok.any() else float("nan"))
 
 
+def redock_success(num_episodes: int = 100, seed: int = 0, split: str = "midair_redock", domain_randomization=True,
+                   **kwargs) -> dict:
+    """The baseline's re-docking (residual action 0) over seeded arenas (arena i: seed + i), batched:
+    ``docking_rate`` (the robot re-docked before the episode's end), ``success_rate`` (re-docked and
+    no agent terminated), the time from the release to the docking (``dock_times`` s, of the docked
+    arenas) and the failure reasons of the arenas that ended early."""
+    kwargs = {"split": split, "action_type": "residual", **kwargs}
+    venv = SplitFlyerMultiAgentVectorEnv(num_episodes, domain_randomization=domain_randomization, **kwargs)
+    venv.reset(seed=seed)
+    core = venv.core
+    W = venv.num_envs
+    finished = np.zeros(W, dtype=bool)
+    failed = np.zeros(W, dtype=bool)
+    dock_t = np.full(W, np.nan)
+    reasons: dict[str, int] = {}
+    zero = np.zeros((W, venv.num_agents, core.act_dim))
+    while not finished.all():
+        _, _, term, _, info = venv.step(zero)
+        now = np.isfinite(core.dock_done_t) & np.isnan(dock_t) & ~finished
+        dock_t[now] = core.dock_done_t[now] - core.split_done_t[now]
+        new_fail = term.any(axis=1) & ~finished
+        tally_failures(reasons, info, new_fail)
+        failed |= new_fail
+        finished |= info["reset"]
+    docked = np.isfinite(dock_t)
+    return dict(episodes=W, seed=seed, docking_rate=float(docked.mean()), success_rate=float((docked & ~failed).mean()),
+                dock_times=dock_t[docked], failure_reasons=reasons)
+
+
+def redock_figure(log: dict, path: str) -> None:
+    """Heights and horizontal distance of the two modules through a split and a re-docking."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, p = log["t"], log["position"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    for k, (name, c) in enumerate((("Bicopter-CW", "tab:red"), ("Bicopter-CCW", "tab:blue"))):
+        ax[0].plot(t, p[:, k, 2], c, label=name)
+    ax[1].plot(t, np.hypot(p[:, 0, 0] - p[:, 1, 0], p[:, 0, 1] - p[:, 1, 1]), "k")
+    for a in ax:
+        for name, tt, ls in (("split", log["t_split"], "--"), ("docked", log["t_dock"], ":")):
+            if tt is not None and np.isfinite(tt):
+                a.axvline(tt, color="0.4", ls=ls, lw=0.9, label=name)
+        a.set_xlabel("t (s)")
+    ax[0].set(ylabel="height z (m)", title="split, separate, return, rise from below, dock")
+    ax[1].set(ylabel="horizontal distance CW-CCW (m)", title="the lower module's approach")
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fly_redock(seed: int = 0, **kwargs) -> dict:
+    """One re-docking episode (noiseless, nominal: the one the figure shows), logged."""
+    env = splitflyer_v0.parallel_env(split="midair_redock", action_type="residual", sensor_noise=False, **kwargs)
+    env.reset(seed=seed)
+    core, w = env.core, env.world
+    t, pos = [], []
+    while env.agents:
+        env.step({a: np.zeros(3, np.float32) for a in env.agents})
+        xq = w.quad.sim.position[0]
+        xm = w.modules.sim.position
+        t.append(float(core.time[0]))
+        pos.append(np.stack([xq + w.quad.sim.rotation[0] @ w.module_pos[k] if w.docked[0] else xm[k] for k in range(2)]))
+    return {"t": np.array(t), "position": np.array(pos), "t_split": float(core.split_done_t[0]),
+            "t_dock": float(core.dock_done_t[0])}
+
+
 def midair_figure(log: dict, path: str) -> None:
     """Heights, horizontal positions and yaw rates of both modules through a mid-air split."""
     import matplotlib
@@ -136,6 +206,11 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
     nominal = midair_success(episodes, seed=seed, domain_randomization=False)
     # the same arenas with the wakes between the modules on (PhysicsModel.downwash, splitflyer_env.downwash)
     wakes = midair_success(episodes, seed=seed, physics=PhysicsModel.paper().replace(downwash=True))
+    redock = {name: redock_success(episodes, seed=seed, **kw) for name, kw in (
+        ("domain randomisation", {}), ("nominal parameters", {"domain_randomization": False}),
+        ("domain randomisation, downwash on", {"physics": PhysicsModel.paper().replace(downwash=True)}),
+        ("start split, then dock, domain randomisation", {"split": "start_split_dock"}))}
+    redock_figure(fly_redock(seed), os.path.join(out_dir, "redocking.png"))
     example = fly("midair", seed=seed)
     os.makedirs(out_dir, exist_ok=True)
     midair_figure(example, os.path.join(out_dir, "midair_split.png"))
@@ -167,7 +242,34 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
         "module whose spin direction matches: the other would have to reverse its spin through zero.", "",
         "![midair_split.png](midair_split.png)", "",
         f"A mid-air split (seed {seed}, nominal parameters): heights, x positions and yaw rates of both modules.", "",
+        "### Re-docking in flight", "",
+        "The paper's future work, simulated: `split=\"midair_redock\"` releases at 3 s, spreads and separates as "
+        "above, holds 1 s, then comes back and docks; `\"start_split_dock\"` starts as two bicopters and docks. "
+        "The latch (`splitflyer_env.dock.LatchParams`, every tolerance a stated modelling choice) catches the "
+        "modules in the docked configuration within 10 mm vertically, 30 mm horizontally, 0.5 m/s relative "
+        "speed, 14 deg tilt and 15 deg of its keyed yaw detent (the CCW module +90 deg from the CW one); the merge is inelastic (momenta conserved, the "
+        "counter-rotation absorbed by the clutch) into the two-module body (the attachment fell at the split). "
+        "Baseline strategy (residual action 0, the same per-module software; nothing shared between the "
+        "boards): the upper CW module flies back to its docked point and holds; the lower CCW module flies to "
+        "0.25 m below its docked point, out of the strongest wake, and rises at 0.1 m/s; both keep their "
+        "bicopter law and spin (the clutch takes the relative spin); once latched, both boards restart on "
+        "the quadcopter law (they closed the latch themselves, so they do not need the take-off detection, "
+        "which reads a yaw rate the clutch has just brought near zero).", "",
+        "| re-docking (through `splitflyer_v0`, residual action 0) | episodes | docked | docked, no agent "
+        "terminated | release to docked (s), median [min, max] | failures |",
+        "|---|---|---|---|---|---|",
+        *[f"| {name} | {r['episodes']} (seeds {seed}-{seed + r['episodes'] - 1}) | {100 * r['docking_rate']:.0f} % "
+          f"| {100 * r['success_rate']:.0f} % | " + (f"{np.median(r['dock_times']):.2f} [{r['dock_times'].min():.2f}, "
+                                                    f"{r['dock_times'].max():.2f}]" if r['dock_times'].size else "-")
+          + f" | {r['failure_reasons'] or 'none'} |" for name, r in redock.items()], "",
+        "The paper's bicopter law holds a hover point to several cm (its horizontal error is the report's "
+        "15-20 cm RMS on the circle), so the baseline rarely brings the two modules within the latch's 30 mm: "
+        "re-docking is an open task for learned policies (and a harder one with the wakes on).", "",
+        "![redocking.png](redocking.png)", "",
+        f"A split and a re-docking (seed {seed}, nominal parameters, no sensor noise): the modules' heights and "
+        "their horizontal distance; dashed: the release, dotted: the docking.", "",
     ])
 
 
-__all__ = ["fly", "sequential_through_env", "midair_success", "midair_figure", "multiagent_section"]
+__all__ = ["fly", "sequential_through_env", "midair_success", "midair_figure", "redock_success", "redock_figure",
+           "fly_redock", "multiagent_section"]

@@ -30,11 +30,12 @@ from ..task.terms import (
 
 _jit = jit()
 
-NEVER, GROUND, MIDAIR, START_SPLIT = 0, 1, 2, 3
+NEVER, GROUND, MIDAIR, START_SPLIT, MIDAIR_REDOCK, START_SPLIT_DOCK = 0, 1, 2, 3, 4, 5
 MOTOR, THRUST_TORQUE, RESIDUAL, RESIDUAL_ACCELERATION = 0, 1, 2, 3
 (C_DT, C_SCHEDULE, C_PREROLL, C_SINK, C_SETTLE, C_MOVE, C_MAX_STEPS, C_EFF_DIM, C_TH_QUAD, C_TH_MOD, C_TAU_DOCKED,
- C_TAU_SPLIT, C_ACTION, C_RES_SCALE, C_F_QUAD, C_F_MOD, C_REQ, C_TTS_NONE, C_SPREAD) = range(19)
-C_SIZE = 19
+ C_TAU_SPLIT, C_ACTION, C_RES_SCALE, C_F_QUAD, C_F_MOD, C_REQ, C_TTS_NONE, C_SPREAD, C_RETURN, C_APPROACH_MOVE,
+ C_APPROACH_DEPTH, C_APPROACH_SPEED) = range(23)
+C_SIZE = 23
 # per-agent terms (R, 2, T_SIZE): the module task's term row (splitflyer_env.task.terms)
 
 
@@ -89,23 +90,62 @@ def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad
     for i in range(3):
         out[i] = hover[r, i]
     ts = split_done[r]
-    if math.isfinite(ts):
-        # after a mid-air release: first spread vertically (the upper module up, the lower down,
-        # C_SPREAD each, in C_SETTLE s), then move to the own hover points in C_MOVE s
-        settle, move = cs[C_SETTLE], cs[C_MOVE]
+    if sched == MIDAIR_REDOCK or sched == START_SPLIT_DOCK:
+        if docked or not math.isfinite(ts):
+            return  # docked (before the split, or re-docked): the robot's hover point
         t = step * dt - ts
-        sa, dsa, ddsa = _min_jerk(t / settle)
-        sb, dsb, ddsb = _min_jerk((t - settle) / move)
-        up = cs[C_SPREAD] if dz[k] > 0.0 else -cs[C_SPREAD]
-        hz = dz[k] + up  # height above the hover point at the end of the spread
-        out[2] += dz[k] + sa * up - sb * hz
-        out[5] = dsa / settle * up - dsb / move * hz
-        out[8] = ddsa / (settle * settle) * up - ddsb / (move * move) * hz
-        for i in range(2):
-            d = goal[r, k, i] - hover[r, i]
-            out[i] += sb * d
-            out[3 + i] = dsb / move * d
-            out[6 + i] = ddsb / (move * move) * d
+        if t < cs[C_RETURN]:
+            if sched == START_SPLIT_DOCK:
+                for i in range(3):
+                    out[i] = goal[r, k, i]
+            else:
+                _midair_reference(r, k, t, hover, goal, dz, cs, out)
+            return
+        _return_reference(r, k, t - cs[C_RETURN], hover, goal, dz, cs, out)
+        return
+    if math.isfinite(ts):
+        _midair_reference(r, k, step * dt - ts, hover, goal, dz, cs, out)
+
+
+@_jit
+def _midair_reference(r, k, t, hover, goal, dz, cs, out):
+    """After a mid-air release (``t`` s ago): first spread vertically (the upper module up, the
+    lower down, C_SPREAD each, in C_SETTLE s), then move to the own hover points in C_MOVE s."""
+    settle, move = cs[C_SETTLE], cs[C_MOVE]
+    sa, dsa, ddsa = _min_jerk(t / settle)
+    sb, dsb, ddsb = _min_jerk((t - settle) / move)
+    up = cs[C_SPREAD] if dz[k] > 0.0 else -cs[C_SPREAD]
+    hz = dz[k] + up  # height above the hover point at the end of the spread
+    out[2] += dz[k] + sa * up - sb * hz
+    out[5] = dsa / settle * up - dsb / move * hz
+    out[8] = ddsa / (settle * settle) * up - ddsb / (move * move) * hz
+    for i in range(2):
+        d = goal[r, k, i] - hover[r, i]
+        out[i] += sb * d
+        out[3 + i] = dsb / move * d
+        out[6 + i] = ddsb / (move * move) * d
+
+
+@_jit
+def _return_reference(r, k, t, hover, goal, dz, cs, out):
+    """The baseline's docking approach, ``t`` s into it (``out`` holds the hover point): both modules
+    move in C_APPROACH_MOVE s (minimum jerk) from their own points, the upper (CW) one to its docked
+    point hover + dz_cw, the lower (CCW) one to C_APPROACH_DEPTH below its docked point; then the
+    upper one holds and the lower one rises at C_APPROACH_SPEED to its docked point hover + dz_ccw
+    and holds there (the latch catches it within its tolerances)."""
+    move = cs[C_APPROACH_MOVE]
+    s, ds, dds = _min_jerk(t / move)
+    below = 0.0 if dz[k] > 0.0 else cs[C_APPROACH_DEPTH]
+    for i in range(3):
+        start = goal[r, k, i]
+        end = hover[r, i] + (dz[k] - below if i == 2 else 0.0)
+        out[i] = start + s * (end - start)
+        out[3 + i] = ds / move * (end - start)
+        out[6 + i] = dds / (move * move) * (end - start)
+    if below > 0.0 and t > move:
+        rise = min((t - move) * cs[C_APPROACH_SPEED], below)
+        out[2] += rise
+        out[5] = cs[C_APPROACH_SPEED] if rise < below else 0.0
 
 
 def _references_impl(steps, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out):

@@ -82,6 +82,9 @@ class BaselinePolicy:
         if split and not self.split[agent]:
             sw.release([0])  # the board opened its latch
             self.split[agent] = True
+        elif not split and self.split[agent]:
+            sw.dock([0])  # re-docked: the board closed its latch
+            self.split[agent] = False
         z_b, x_b = o[L["thrust_axis"]], o[L["x_axis"]]
         y_b = np.cross(z_b, x_b)
         R = np.stack([x_b, y_b, z_b], axis=1)[None]

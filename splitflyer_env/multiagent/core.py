@@ -35,7 +35,7 @@ from ..task.episode import PLATFORM_SPIN
 from ..task.observation import MULTIAGENT_EXTRAS, SPLIT_REQUEST_EXTRA, ObsLayout
 from ..task.options import RESET_ARGS, START_TILT, check_in_arena, check_max_tilt, check_start_pose, parse_reset_options
 from ..task.options import RESET_OPTIONS as TASK_RESET_OPTIONS
-from ..task.terms import COLLISION_FLAG, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
+from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
 from ..task.weather import Weather
@@ -43,7 +43,10 @@ from ..trajectories import PhasedTrajectory
 from ..world import N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
 
-SPLITS = ("never", "ground", "midair", "start_split")
+SPLITS = ("never", "ground", "midair", "start_split", "midair_redock", "start_split_dock")
+MIDAIR_SPLITS = ("midair", "midair_redock")  # start docked, release at split_time (or on request)
+START_SPLITS = ("start_split", "start_split_dock")  # two bicopters from the first step
+REDOCK_SPLITS = ("midair_redock", "start_split_dock")  # the modules come back and re-dock
 ACTION_TYPES = ("motor", "thrust_torque", "residual", "residual_acceleration")  # every type of the single-agent envs
 RESET_OPTIONS = (*TASK_RESET_OPTIONS, "split_time")
 MODULE_NAMES = ("cw", "ccw")
@@ -57,6 +60,11 @@ GROUND_CIRCLE_RADIUS = 0.3  # m, as scenarios.sequential
 MIDAIR_SETTLE = 1.0  # s after a mid-air split: the references spread vertically (minimum jerk) ...
 MIDAIR_SPREAD = 0.1  # m ... the upper module up, the lower down, beyond their docked offsets
 MIDAIR_MOVE = 2.0  # s, then a minimum-jerk move of each module's reference to its own hover point
+REDOCK_HOLD = 1.0  # s at the own hover points before the return (midair_redock: after the spread and the move)
+APPROACH_MOVE = 2.0  # s, minimum jerk back: the upper (CW) module to its docked point, the lower below its own
+APPROACH_DEPTH = 0.25  # m below its docked point the lower (CCW) module starts its rise (out of the strongest wake)
+APPROACH_SPEED = 0.1  # m/s, the lower module's closing speed in the rise (a third of the latch's relative_speed)
+DOCKING_BONUS = 10.0  # reward of each agent at the step its robot re-docks (the approach's success)
 LAND_SINK_RATE = 0.3  # m/s, reference descent below the floor after a landing (as scenarios: beats the ground-effect cushion)
 SPLIT_TIME_NONE = -1.0  # observation value of "time to the scheduled split" when none is scheduled
 
@@ -114,19 +122,23 @@ def make_multiagent_config(
     params = A["params"].parse(params) or QuadParams()
     num_robots = A["num_robots"].parse(num_robots)
     split_on_request = A["split_on_request"].parse(split_on_request)
-    if split_on_request and split != "midair":
-        raise ValueError(f"split_on_request=True needs split='midair', got split={split!r}")
+    if split_on_request and split not in MIDAIR_SPLITS:
+        raise ValueError(f"split_on_request=True needs split='midair' or 'midair_redock', got split={split!r}")
     ground_total = GROUND_PREROLL + sum(GROUND_QUAD.values()) + GROUND_SETTLE
     split_time = A["split_time"].parse(split_time)
     split_time_given = split_time is not None
     if split_time is None:
-        split_time = {"midair": 3.0, "ground": ground_total}.get(split, math.inf)
-        if split == "midair" and split_on_request:
+        split_time = {"midair": 3.0, "midair_redock": 3.0, "ground": ground_total}.get(split, math.inf)
+        if split in MIDAIR_SPLITS and split_on_request:
             split_time = math.inf  # only on request
-    elif split not in ("midair",):
-        raise ValueError(f"split_time is only used with split='midair', got split={split!r}")
+    elif split not in MIDAIR_SPLITS:
+        raise ValueError(f"split_time is only used with split='midair' or 'midair_redock', got split={split!r}")
     rates = RateConfig()
-    default_length = (ground_total + GROUND_PREROLL + sum(GROUND_BICOPTER.values()) + 2.0 if split == "ground" else 10.0)
+    # re-docking: the return, the rise and 3 s docked after it
+    dock_phase = APPROACH_MOVE + APPROACH_DEPTH / APPROACH_SPEED + 3.0
+    default_length = {"ground": ground_total + GROUND_PREROLL + sum(GROUND_BICOPTER.values()) + 2.0,
+                      "midair_redock": 3.0 + MIDAIR_SETTLE + MIDAIR_MOVE + REDOCK_HOLD + dock_phase,
+                      "start_split_dock": REDOCK_HOLD + dock_phase}.get(split, 10.0)
     steps = parse_episode_steps(episode_length, max_episode_steps, rates.control_hz, default_length)
     shared = parse_module_task(
         action_type=action_type, sensor_noise=sensor_noise, domain_randomization=domain_randomization, rates=rates,
@@ -179,7 +191,7 @@ def _check_layout(params, split, num_robots, hp, separation, robot_spacing, aren
                          f"can start within the collision distance {d:.3g} m (2 (arm + prop radius)); "
                          f"robot_spacing must be at least {d + 2 * START_SPREAD:.3g} m")
     if split != "never":
-        need = d + (2 * START_SPREAD if split == "start_split" else 0.0)
+        need = d + (2 * START_SPREAD if split in START_SPLITS else 0.0)
         if separation < need:
             raise ValueError(f"separation={separation:g} m: the modules' own hover points would be within their collision "
                              f"distance {d:.3g} m (2 (arm + prop radius)){' after the start draw' if split == 'start_split' else ''}; "
@@ -188,7 +200,7 @@ def _check_layout(params, split, num_robots, hp, separation, robot_spacing, aren
     lo = np.array(hp, dtype=float) - [0.0, offset, 0.0]
     hi = np.array(hp, dtype=float) + [0.0, offset, 0.0]
     dz = np.abs(np.array(params.module_positions)[:, 2]).max()
-    if split in ("midair", "start_split"):
+    if split in MIDAIR_SPLITS + START_SPLITS:
         lo = lo - [0.5 * separation, 0.0, dz]
         hi = hi + [0.5 * separation, 0.0, dz]
     if split == "ground":
@@ -309,6 +321,10 @@ class MultiAgentTaskCore:
         self.robot_offset = np.zeros((R, 3))
         self.robot_offset[:, 1] = (np.arange(R) % self.K - 0.5 * (self.K - 1)) * cfg.robot_spacing
         self.split_at = np.full(R, math.inf)  # scheduled split time of each robot, s
+        self.redock = cfg.split in REDOCK_SPLITS
+        self.dock_done_t = np.full(R, math.inf)  # time of the re-docking that happened, s
+        self.dock_yaw = np.zeros(R)  # the docked body's yaw at the re-docking: its quadcopter law's set point, rad
+        self._docked_now = np.zeros(R, dtype=bool)  # re-docked in this step
         self.split_done_t = np.full(R, math.inf)  # time of the split that happened, s
         self.placed = np.zeros(R, dtype=bool)  # ground schedule: modules put on their platforms
         self.done = np.zeros((R, N_MODULES), dtype=bool)
@@ -349,7 +365,10 @@ class MultiAgentTaskCore:
         self.la_steps = np.asarray(cfg.lookahead_steps, dtype=np.int64)
         cs = np.zeros(KN.C_SIZE)
         cs[KN.C_DT] = self.dt
-        cs[KN.C_SCHEDULE] = ("never", "ground", "midair", "start_split").index(cfg.split)
+        cs[KN.C_SCHEDULE] = SPLITS.index(cfg.split)
+        cs[KN.C_RETURN] = (MIDAIR_SETTLE + MIDAIR_MOVE if cfg.split == "midair_redock" else 0.0) + REDOCK_HOLD
+        cs[KN.C_APPROACH_MOVE], cs[KN.C_APPROACH_DEPTH] = APPROACH_MOVE, APPROACH_DEPTH
+        cs[KN.C_APPROACH_SPEED] = APPROACH_SPEED
         cs[KN.C_PREROLL] = round(GROUND_PREROLL / self.dt)
         cs[KN.C_SINK] = LAND_SINK_RATE
         cs[KN.C_SETTLE], cs[KN.C_MOVE], cs[KN.C_SPREAD] = MIDAIR_SETTLE, MIDAIR_MOVE, MIDAIR_SPREAD
@@ -430,7 +449,7 @@ class MultiAgentTaskCore:
         gkeys = np.empty(k, dtype=np.uint64)
         dkeys = np.empty(k, dtype=np.uint64)
         drs = []
-        split_start = cfg.split == "start_split"
+        split_start = cfg.split in START_SPLITS
         start = RESET_ARGS["start"].parse(options.get("start", "launch_platform" if cfg.split == "ground" else "hover"))
         if cfg.split == "ground" and start != "launch_platform":
             raise ValueError(f"split='ground' starts on the floor (start='launch_platform'), got start={start!r}")
@@ -478,6 +497,9 @@ class MultiAgentTaskCore:
         split_time = options.get("split_time", cfg.split_time)
         self.split_at[robots] = float(split_time)
         self.split_done_t[robots] = 0.0 if split_start else math.inf
+        self.dock_done_t[robots] = math.inf
+        self.dock_yaw[robots] = 0.0
+        self._docked_now[robots] = False
         self.placed[robots] = False
         self.step_count[worlds] = 0
         self.done[robots] = False
@@ -534,8 +556,8 @@ class MultiAgentTaskCore:
                                  START_TILT[start])
         if "split_time" in options:
             st = options["split_time"]
-            if cfg.split != "midair":
-                raise ValueError(f"reset option split_time needs split='midair', got split={cfg.split!r}")
+            if cfg.split not in MIDAIR_SPLITS:
+                raise ValueError(f"reset option split_time needs split='midair' or 'midair_redock', got split={cfg.split!r}")
             st = MA_ARGS["split_time"].parse(st)
             end = cfg.max_episode_steps * self.dt
             if st is None or (math.isfinite(st) and st >= end):
@@ -659,6 +681,8 @@ class MultiAgentTaskCore:
         """Reward terms and flags of every agent from the true state (after :meth:`act`)."""
         wl = self.world
         steps = np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count
+        if self.redock:
+            self._latch()
         docked = wl.docked.view(np.uint8)
         KN.references(steps, docked, self.split_at, self.split_done_t, self.hover, self.goal, self.module_dz,
                       self.quad_tab, self.mod_tab, self.cs, self.ref)
@@ -668,6 +692,11 @@ class MultiAgentTaskCore:
                     wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, collision, self.done,
                     self.cs, self.tc, self._terms)
         tm = self._terms
+        if self.redock:
+            now = self._docked_now
+            tm[now, :, T_DOCKING] = DOCKING_BONUS
+            tm[now, :, T_REWARD] += DOCKING_BONUS
+            tm[np.isfinite(self.dock_done_t), :, T_REDOCKED] = 1.0
         self.reward = tm[..., T_REWARD]
         self.terminated = tm[..., T_TERM] > 0.0
         self.truncated = tm[..., T_TRUNC] > 0.0
@@ -677,6 +706,28 @@ class MultiAgentTaskCore:
         if gone.any():
             r, k = np.nonzero(gone)
             wl.remove_modules(r, k)
+
+    def _latch(self) -> None:
+        """Re-docking schedules: robots whose modules meet the latch's conditions
+        (:meth:`SplitFlyerWorld.latch_conditions`) in their return dock now (the world's inelastic
+        merge; both boards restart on the quadcopter law, :meth:`ModuleFlightSoftware.dock`)."""
+        wl = self.world
+        self._docked_now[:] = False
+        if wl.docked.all():
+            return
+        returning = (self.time - self.split_done_t) >= self.cs[KN.C_RETURN] - 1e-9
+        ready = wl.latch_conditions()["ready"] & returning & ~self.done.any(axis=1)
+        if not ready.any():
+            return
+        robots = np.flatnonzero(ready)
+        wl.dock(robots)
+        Rq = wl.quad.sim.rotation[robots]
+        self.dock_yaw[robots] = np.arctan2(Rq[:, 1, 0], Rq[:, 0, 0])
+        for sw in self.software:
+            sw.dock(robots)
+        self.dock_done_t[robots] = self.time[robots]
+        self.split_at[robots] = math.inf  # no second split
+        self._docked_now[robots] = True
 
     @property
     def term_rows(self) -> np.ndarray:
@@ -729,6 +780,8 @@ class MultiAgentTaskCore:
         rows = self._all_robots if robots is None else np.asarray(robots, dtype=np.int64)
         docked = wl.docked[rows]
         rest = np.where(docked, self.rest_quad, self.rest_module)
+        # a re-docked robot holds the heading it docked at (its yaw is wherever the spins left it)
+        yaw_d = np.ascontiguousarray(self.dock_yaw[rows]) if self.redock else None
         for k, sw in enumerate(self.software):
             pos = meas.position[rows, k]
             gyro = meas.gyro[rows, k:k + 1]
@@ -737,7 +790,7 @@ class MultiAgentTaskCore:
             # ModuleFlightSoftware's ground tick on this module's view (the detector reads its own gyro)
             sw.tick_rows(rows, pos, meas.velocity[rows, k], meas.rotation[rows, k], meas.xi[rows, k], gyro,
                          np.ascontiguousarray(ref[rows, k]), gyro_z=gyro[:, 0, 2].copy(),
-                         armed=np.ascontiguousarray(armed), placeholder=False)
+                         armed=np.ascontiguousarray(armed), placeholder=False, yaw_d=yaw_d)
             bic = sw.mode[rows] == BICOPTER
             # split, the quadcopter law's T is scaled to this module (x 2 m_module / m_quad) and
             # its mixer rows fly half of it: the module's own collective is T m_module / m_quad
@@ -749,8 +802,8 @@ class MultiAgentTaskCore:
 _HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi", "psi_boards")
 
 
-TERM_FLOATS = TASK_TERM_FLOATS
-TERM_FLAGS = (*TASK_TERM_FLAGS[:3], COLLISION_FLAG, TASK_TERM_FLAGS[3])  # collision before nonfinite, as before
+TERM_FLOATS = (*TASK_TERM_FLOATS, ("reward_docking", T_DOCKING))
+TERM_FLAGS = (*TASK_TERM_FLAGS[:3], COLLISION_FLAG, TASK_TERM_FLAGS[3], ("redocked", T_REDOCKED))  # collision before nonfinite, as before
 
 
 def _tabulate(traj, dt: float) -> np.ndarray:

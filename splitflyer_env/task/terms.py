@@ -21,6 +21,8 @@ Term row (``terms`` (..., T_SIZE), float64; flags are 0 / 1):
 ``T_TERM``          terminated (crash, arena, flip, non-finite, collision)
 ``T_TRUNC``         truncated (the time limit, and not terminated)
 ``T_TIME``          time since reset, s
+``T_DOCKING``       multi-agent re-docking schedules: the docking bonus at the step the robot re-docks
+``T_REDOCKED``      multi-agent re-docking schedules: the robot has re-docked in this episode
 ==================  =====================================================================
 
 Constants row ``tc`` (:func:`task_constants`): ``TC_*`` below.
@@ -37,8 +39,8 @@ from .._jit import jit
 _jit = jit()
 
 (T_REWARD, T_TRACK, T_EFFORT, T_TILT, T_POS_ERR, T_CRASH, T_ARENA, T_FLIP, T_NONFINITE, T_COLLISION, T_TERM,
- T_TRUNC, T_TIME) = range(13)
-T_SIZE = 13
+ T_TRUNC, T_TIME, T_DOCKING, T_REDOCKED) = range(15)
+T_SIZE = 15
 
 # the info keys of the terms (float) and flags (bool), in one place for both envs
 TERM_FLOATS = (("reward_tracking", T_TRACK), ("reward_effort", T_EFFORT), ("reward_tilt", T_TILT),
@@ -123,4 +125,6 @@ def module_terms(x, ref, a, eff_dim, crash, bad, tc, o):
     o[T_FLIP] = 1.0 if flip else 0.0
     o[T_NONFINITE] = 1.0 if bad else 0.0
     o[T_COLLISION] = 0.0
+    o[T_DOCKING] = 0.0
+    o[T_REDOCKED] = 0.0
     return crash or arena or flip or bad
