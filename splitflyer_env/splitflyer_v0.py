@@ -51,7 +51,7 @@ The engine is :class:`~splitflyer_env.world.SplitFlyerWorld`.
   step, each hovering at its own point, spinning at U(0.9, 1.1) Omega_z*.
 * ``"midair_redock"``: as ``"midair"``, then 1 s at the own hover points and the **re-docking**
   (episode 16.5 s); ``"start_split_dock"``: as ``"start_split"``, 1 s at the own points, then the
-  re-docking (episode 8.5 s). The return (the baseline docking strategy, in the references every
+  re-docking (episode 10.5 s). The return (the baseline docking strategy, in the references every
   module's software tracks): in 2 s (minimum jerk) the upper CW module flies to its docked point
   ``hover_position + module offset`` and holds; the lower CCW module flies to 0.25 m below its
   docked point (out of the strongest wake) and rises at 0.1 m/s to it; both keep their bicopter
@@ -156,7 +156,7 @@ agents end together (one body); split, a terminated module leaves the simulation
 flies on. In the re-docking schedules two modules that meet the latch's conditions dock (no
 collision); one that meets the other without them (closer than 30 mm vertically, inside the
 collision radius) collides. Truncation: ``episode_length`` (default 10 s, ground 44 s,
-midair_redock 16.5 s, start_split_dock 8.5 s). Done agents leave ``env.agents``.
+midair_redock 16.5 s, start_split_dock 10.5 s). Done agents leave ``env.agents``.
 
 ## Arguments
 

@@ -131,3 +131,23 @@ def test_state_restore_through_a_docking():
         got, d = run(e)
         np.testing.assert_array_equal(got, ref)
         assert d
+
+
+def test_baseline_policy_follows_the_docking():
+    """The obs-only BaselinePolicy (thrust_torque) through a re-docking schedule: its boards follow the
+    mode entry (released at the split, back on the quadcopter law when the env re-docks) and the
+    episode runs to its end; from observations alone it docks (seed 0, noiseless: found by running it,
+    7 of seeds 0-19 dock)."""
+    env = splitflyer_v0.parallel_env(split="start_split_dock", action_type="thrust_torque", sensor_noise=False)
+    policy = splitflyer_v0.BaselinePolicy(env)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    docked_seen = False
+    while env.agents:
+        act = policy(obs)  # the policy reads this observation's mode entry
+        if np.isfinite(env.core.dock_done_t[0]):
+            docked_seen = True
+            assert not any(policy.split.values())  # the boards saw the latch close
+            assert all(int(sw.mode[0]) == 0 for sw in policy.software.values())
+        obs, rew, term, trunc, infos = env.step(act)
+    assert docked_seen and np.isfinite(env.core.dock_done_t[0])

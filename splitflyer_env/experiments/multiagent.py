@@ -154,8 +154,18 @@ def redock_figure(log: dict, path: str) -> None:
     plt.close(fig)
 
 
-def fly_redock(seed: int = 0, **kwargs) -> dict:
-    """One re-docking episode (noiseless, nominal: the one the figure shows), logged."""
+def fly_redock(seed: int = 0, search: int = 50, **kwargs) -> dict:
+    """The first re-docking episode (noiseless, nominal) that docks from ``seed`` on (``search``
+    seeds at most; the last one tried if none docks), logged: the one the figure shows, its seed
+    in ``"seed"``."""
+    for s in range(int(seed), int(seed) + int(search)):
+        log = _fly_redock_once(s, **kwargs)
+        if np.isfinite(log["t_dock"]):
+            break
+    return log
+
+
+def _fly_redock_once(seed: int, **kwargs) -> dict:
     env = splitflyer_v0.parallel_env(split="midair_redock", action_type="residual", sensor_noise=False, **kwargs)
     env.reset(seed=seed)
     core, w = env.core, env.world
@@ -167,7 +177,7 @@ def fly_redock(seed: int = 0, **kwargs) -> dict:
         t.append(float(core.time[0]))
         pos.append(np.stack([xq + w.quad.sim.rotation[0] @ w.module_pos[k] if w.docked[0] else xm[k] for k in range(2)]))
     return {"t": np.array(t), "position": np.array(pos), "t_split": float(core.split_done_t[0]),
-            "t_dock": float(core.dock_done_t[0])}
+            "t_dock": float(core.dock_done_t[0]), "seed": seed}
 
 
 def midair_figure(log: dict, path: str) -> None:
@@ -210,7 +220,8 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
         ("domain randomisation", {}), ("nominal parameters", {"domain_randomization": False}),
         ("domain randomisation, downwash on", {"physics": PhysicsModel.paper().replace(downwash=True)}),
         ("start split, then dock, domain randomisation", {"split": "start_split_dock"}))}
-    redock_figure(fly_redock(seed), os.path.join(out_dir, "redocking.png"))
+    redock_log = fly_redock(seed)
+    redock_figure(redock_log, os.path.join(out_dir, "redocking.png"))
     example = fly("midair", seed=seed)
     os.makedirs(out_dir, exist_ok=True)
     midair_figure(example, os.path.join(out_dir, "midair_split.png"))
@@ -266,8 +277,9 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
         "15-20 cm RMS on the circle), so the baseline rarely brings the two modules within the latch's 30 mm: "
         "re-docking is an open task for learned policies (and a harder one with the wakes on).", "",
         "![redocking.png](redocking.png)", "",
-        f"A split and a re-docking (seed {seed}, nominal parameters, no sensor noise): the modules' heights and "
-        "their horizontal distance; dashed: the release, dotted: the docking.", "",
+        f"A split and a re-docking (nominal parameters, no sensor noise; seed {redock_log['seed']}, the first from "
+        f"{seed} on whose episode docks, searched by `fly_redock`): the modules' heights and their horizontal "
+        "distance; dashed: the release, dotted: the docking.", "",
     ])
 
 

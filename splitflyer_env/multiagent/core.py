@@ -134,8 +134,8 @@ def make_multiagent_config(
     elif split not in MIDAIR_SPLITS:
         raise ValueError(f"split_time is only used with split='midair' or 'midair_redock', got split={split!r}")
     rates = RateConfig()
-    # re-docking: the return, the rise and 3 s docked after it
-    dock_phase = APPROACH_MOVE + APPROACH_DEPTH / APPROACH_SPEED + 3.0
+    # re-docking: the return, the rise and 5 s after it (to dock late and to fly docked)
+    dock_phase = APPROACH_MOVE + APPROACH_DEPTH / APPROACH_SPEED + 5.0
     default_length = {"ground": ground_total + GROUND_PREROLL + sum(GROUND_BICOPTER.values()) + 2.0,
                       "midair_redock": 3.0 + MIDAIR_SETTLE + MIDAIR_MOVE + REDOCK_HOLD + dock_phase,
                       "start_split_dock": REDOCK_HOLD + dock_phase}.get(split, 10.0)
