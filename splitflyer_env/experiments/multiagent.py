@@ -275,7 +275,10 @@ def multiagent_section(out_dir: str, seed: int = 0, episodes: int = 100, short: 
           + f" | {r['failure_reasons'] or 'none'} |" for name, r in redock.items()], "",
         "The paper's bicopter law holds a hover point to several cm (its horizontal error is the report's "
         "15-20 cm RMS on the circle), so the baseline rarely brings the two modules within the latch's 30 mm: "
-        "re-docking is an open task for learned policies (and a harder one with the wakes on).", "",
+        "re-docking is an open task for learned policies (and a harder one with the wakes on, where the lower "
+        "module rises into the upper one's wake). After a docking the body flies above its set point for a while "
+        "(about 0.15 m in the figure): the boards' quadcopter law keeps the 55.1 g body's weight in its "
+        "feed-forward, and the re-docked body is 3.1 g lighter (the boards have no per-episode parameters).", "",
         "![redocking.png](redocking.png)", "",
         f"A split and a re-docking (nominal parameters, no sensor noise; seed {redock_log['seed']}, the first from "
         f"{seed} on whose episode docks, searched by `fly_redock`): the modules' heights and their horizontal "
