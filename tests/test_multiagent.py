@@ -386,3 +386,23 @@ def test_reset_start_options_fly_with_the_baseline(split, start):
     assert max(err) < 0.3, err
     with pytest.raises(ValueError, match="start must be one of"):
         env.reset(seed=1, options={"start": "catapult"})
+
+
+def test_render_axes_stay_fixed_through_a_split():
+    """The arena view does not rescale as the bodies move (a video would jump): the axis limits are
+    those of the first frame through the split and the modules' move apart, and they hold the
+    arena's hover and module points."""
+    env = splitflyer_v0.parallel_env(render_mode="rgb_array", split="midair", split_time=0.2, sensor_noise=False)
+    env.reset(seed=0)
+    env.render()
+    r = env.unwrapped._renderer if hasattr(env.unwrapped, "_renderer") else env._renderer
+    limits = (r.ax.get_xlim(), r.ax.get_ylim(), r.ax.get_zlim())
+    for _ in range(150):
+        env.step({a: np.zeros(3, np.float32) for a in env.agents})
+    frame = env.render()
+    assert frame.shape[2] == 3
+    assert (r.ax.get_xlim(), r.ax.get_ylim(), r.ax.get_zlim()) == limits
+    (x0, x1), (y0, y1) = limits[0], limits[1]
+    for p in np.concatenate([env.core.hover, env.core.goal.reshape(-1, 3)]):
+        assert x0 < p[0] < x1 and y0 < p[1] < y1
+    env.close()

@@ -1,7 +1,8 @@
 """Offscreen 3D view of one arena of the multi-agent env: every body (docked quadcopter or the two
 modules), each module's propellers coloured by its spin direction, references and the falling
-attachment. Headless (matplotlib Agg on a private Figure); ``human`` reuses the single-agent
-renderer's window code."""
+attachment, in axes fixed for the episode (:meth:`ArenaRenderer.view_box`: a video does not jump).
+Headless (matplotlib Agg on a private Figure); ``human`` reuses the single-agent renderer's window
+code."""
 
 from __future__ import annotations
 
@@ -33,12 +34,34 @@ class ArenaRenderer(WorldRenderer):
         self.refs = [ax.plot([], [], [], "o", color=_COLORS[i % 2], ms=4, alpha=0.6)[0] for i in range(n)]
         (self.attach,) = ax.plot([], [], [], "s", color="0.3", ms=3)
         self.text = ax.text2D(0.02, 0.96, "", transform=ax.transAxes, fontsize=8, family="monospace")
+        lo, hi = self.view_box()
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
         self._built = True
+
+    VIEW_MARGIN = 0.5  # m around the arena's reference points: the bodies' excursions stay in view
+
+    def view_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fixed view of this arena (a video does not jump): a cube around every hover point and
+        module point of its robots, ``VIEW_MARGIN`` more on each side, from the floor up, inside the
+        arena's bounds."""
+        core = self.core
+        robots = core.robots_of([self.world])
+        pts = np.concatenate([core.hover[robots], core.goal[robots].reshape(-1, 3)])
+        lo, hi = pts.min(axis=0) - self.VIEW_MARGIN, pts.max(axis=0) + self.VIEW_MARGIN
+        half = 0.5 * float(np.max(hi[:2] - lo[:2]))
+        mid = 0.5 * (lo + hi)
+        ax_, ay_, az_ = core.cfg.arena
+        x0, x1 = max(mid[0] - half, -ax_), min(mid[0] + half, ax_)
+        y0, y1 = max(mid[1] - half, -ay_), min(mid[1] + half, ay_)
+        top = min(max(1.5, hi[2]), az_)
+        return np.array([x0, y0, 0.0]), np.array([x1, y1, top])
 
     def render(self) -> np.ndarray:
         if not self._built:
             self._build()
-        core, ax = self.core, self.ax
+        core = self.core
         wl = core.world
         robots = core.robots_of([self.world])
         Rm = wl.rotations()
@@ -46,13 +69,11 @@ class ArenaRenderer(WorldRenderer):
         circle = np.linspace(0.0, 2 * math.pi, 21)
         disc = np.stack([np.cos(circle), np.sin(circle), np.zeros_like(circle)], 1) * core.params.cw.prop_radius
         arm = core.params.cw.arm_length
-        centres = []
         for j, r in enumerate(robots):
             for k in range(N_MODULES):
                 i = j * N_MODULES + k
                 R = Rm[r, k]
                 c = (wl.quad.sim.position[r] + wl.quad.sim.rotation[r] @ wl.module_pos[k]) if wl.docked[r] else x[r, k, 0:3]
-                centres.append(c)
                 alive = wl.docked[r] or wl.module_alive[r, k]
                 ends = [c + R @ np.array([0.0, s * arm, 0.0]) for s in (1.0, -1.0)]
                 if not alive:
@@ -65,13 +86,6 @@ class ArenaRenderer(WorldRenderer):
                 self.refs[i].set_data_3d([ref[0]], [ref[1]], [ref[2]])
         att = wl.attachment_position[robots][~wl.docked[robots]]
         self.attach.set_data_3d(att[:, 0], att[:, 1], att[:, 2])
-        pts = np.asarray(centres)
-        lo, hi = pts.min(axis=0) - 0.4, pts.max(axis=0) + 0.4
-        half = 0.5 * float(np.max(hi - lo))
-        mid = 0.5 * (lo + hi)
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(0.0, max(1.5, mid[2] + half))
         r0 = robots[0]
         mode = "docked" if wl.docked[r0] else "split"
         self.text.set_text(f"t={core.time[r0]:5.2f}s  {mode}  wz={x[r0, 0, 12]:+5.1f}/{x[r0, 1, 12]:+5.1f} rad/s")
