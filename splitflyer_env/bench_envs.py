@@ -25,6 +25,8 @@ CASES = (
      {"action_type": "residual_acceleration"}, None),
     ("env  Quadcopter-v0 residual_acceleration make() env-steps/s", "SplitFlyer/Quadcopter-v0",
      {"action_type": "residual_acceleration"}, None),
+    ("env  Bicopter-v0 residual_acceleration safety=geofence make() env-steps/s", "SplitFlyer/Bicopter-v0",
+     {"action_type": "residual_acceleration", "safety": "geofence"}, None),
     ("vec  Bicopter-v0 motor N=1024  make_vec()  env-steps/s", "SplitFlyer/Bicopter-v0", {"action_type": "motor"}, 1024),
     ("vec  Bicopter-v0 thrust_torque N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0", {}, 1024),
     ("vec  Bicopter-v0 residual N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0", {"action_type": "residual"}, 1024),
@@ -35,6 +37,8 @@ CASES = (
      {"action_type": "residual_acceleration"}, 1024),
     ("vec  Quadcopter-v0 residual_acceleration N=1024 make_vec() env-steps/s", "SplitFlyer/Quadcopter-v0",
      {"action_type": "residual_acceleration"}, 1024),
+    ("vec  Bicopter-v0 residual_acceleration safety=geofence N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0",
+     {"action_type": "residual_acceleration", "safety": "geofence"}, 1024),
 )
 # python -m splitflyer_env.bench --quick: one single env and a small batch (parallel kernels from 16 worlds)
 QUICK_CASES = (

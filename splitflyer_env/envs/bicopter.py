@@ -168,6 +168,9 @@ class BicopterEnv(SplitFlyerEnv):
     |                     |                  | OU acceleration, force m a): None, "lab" (0.15 m/s^2, 1 s), a |
     |                     |                  | ``Disturbance`` or a dict of its fields. The paper's flight   |
     |                     |                  | conditions: ``physics="report", disturbance="lab"``           |
+    | safety              | None             | "geofence": residual_acceleration's safety layer, an arena    |
+    |                     |                  | barrier on what the residual adds, the identity where no wall |
+    |                     |                  | is near (``splitflyer_env.task.safety``)                      |
 
     Unknown arguments raise ``ValueError`` (also a ``TypeError``) listing the valid ones. Every
     argument is validated by one table (``splitflyer_env.envs.config.ARGS``: type, range, shape,

@@ -105,6 +105,7 @@ def make_config(
     render_size=(400, 400),
     physics="paper",
     disturbance=None,
+    safety=None,
 ) -> EnvConfig:
     """Validate the env arguments (documented in the env class docstrings; ranges in :data:`ARGS`)."""
     A = ARGS
@@ -181,7 +182,7 @@ def make_config(
         action_type=action_type, sensor_noise=sensor_noise, domain_randomization=domain_randomization, rates=rates,
         max_episode_steps=steps, lookahead=lookahead, tracking_scale=tracking_scale, effort_weight=effort_weight,
         tilt_weight=tilt_weight, arena=arena, max_tilt=max_tilt, residual_scale=residual_scale,
-        render_size=render_size, physics=physics, disturbance=disturbance)
+        render_size=render_size, physics=physics, disturbance=disturbance, safety=safety)
     la_steps, arena, max_tilt = shared["lookahead_steps"], shared["arena"], shared["max_tilt"]
     for s in start_mix or (start,):
         check_max_tilt(s, max_tilt, "max_tilt")

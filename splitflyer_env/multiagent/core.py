@@ -35,6 +35,7 @@ from ..task.episode import PLATFORM_SPIN
 from ..task.observation import MULTIAGENT_EXTRAS, SPLIT_REQUEST_EXTRA, ObsLayout
 from ..task.options import RESET_ARGS, START_TILT, check_in_arena, check_max_tilt, check_start_pose, parse_reset_options
 from ..task.options import RESET_OPTIONS as TASK_RESET_OPTIONS
+from ..task.safety import geofence
 from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
@@ -113,6 +114,7 @@ def make_multiagent_config(
     render_size=(400, 400),
     physics="paper",
     disturbance=None,
+    safety=None,
 ) -> MultiAgentConfig:
     """Validate the multi-agent env's arguments (documented in :mod:`splitflyer_env.splitflyer_v0`;
     ranges in :data:`MA_ARGS`, which shares its common entries with the single-agent envs)."""
@@ -144,7 +146,8 @@ def make_multiagent_config(
         action_type=action_type, sensor_noise=sensor_noise, domain_randomization=domain_randomization, rates=rates,
         max_episode_steps=steps, lookahead=lookahead, tracking_scale=tracking_scale, effort_weight=effort_weight,
         tilt_weight=tilt_weight, arena=arena, max_tilt=max_tilt, residual_scale=residual_scale,
-        render_size=render_size, physics=physics, disturbance=disturbance, action_types=ACTION_TYPES)
+        render_size=render_size, physics=physics, disturbance=disturbance, safety=safety,
+        action_types=ACTION_TYPES)
     hp = A["hover_position"].parse(hover_position)
     if hp[2] <= 0.1:
         raise ValueError(f"hover_position must be 3 finite numbers with z > 0.1 m, got {hover_position!r}")
@@ -217,7 +220,7 @@ def _check_layout(params, split, num_robots, hp, separation, robot_spacing, aren
 
 MA_ARGS = {
     **{k: ARGS[k] for k in ("action_type", "hover_position", "tracking_scale", "effort_weight", "tilt_weight", "arena",
-                            "max_tilt", "residual_scale", "render_size", "render_mode", "num_envs")},
+                            "max_tilt", "residual_scale", "render_size", "render_mode", "num_envs", "safety")},
     **table(
         Arg("split", "choice", choices=SPLITS),
         Arg("split_time", "number", lo=0.0, lo_open=True, inf=True, none=True,
@@ -594,6 +597,8 @@ class MultiAgentTaskCore:
             # residual type's tick in sense), its reference acceleration a_d plus the agent's residual
             a = np.clip(actions[:, :, :3], -1.0, 1.0)
             np.multiply(np.where(live[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
+            if cfg.safety == "geofence":  # the arena's barrier on what the residual adds (splitflyer_env.task.safety)
+                self._accel[:] = geofence(self._accel, self._held.position, self._held.velocity, cfg.arena)
             r = self._ref_cmd
             r[:] = self._ref_now
             r[:, :, 6:9] += self._accel

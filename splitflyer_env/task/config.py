@@ -207,6 +207,7 @@ class ModuleTaskConfig:
     render_size: tuple[int, int]
     physics: PhysicsModel = PhysicsModel()  # the simulator's effects (physics=; default the paper's)
     disturbance: Disturbance = Disturbance()  # the report's lab air-flow force (disturbance=; default off)
+    safety: str | None = None  # the residual's safety layer (safety=; splitflyer_env.task.safety), None: off
 
     @property
     def control_dt(self) -> float:
@@ -262,6 +263,7 @@ ARGS = table(
                "beyond it only saturates) or of g (residual_acceleration: 2 g is past every saturation of the position loop)"),
     Arg("render_size", "vector", shape=(2,), lo=16, hi=4096, integral=True, reason="(width, height) pixels"),
     Arg("render_mode", "choice", choices=("human", "rgb_array"), none=True),
+    Arg("safety", "choice", choices=("geofence",), none=True),
     Arg("num_envs", "integer", lo=1, hi=MAX_NUM_ENVS, reason="worlds of the batch"),
 )
 
@@ -334,13 +336,17 @@ def parse_render_size(render_size) -> tuple[int, int]:
 
 def parse_module_task(*, action_type, sensor_noise, domain_randomization, rates: RateConfig, max_episode_steps: int,
                       lookahead, tracking_scale, effort_weight, tilt_weight, arena, max_tilt, residual_scale,
-                      render_size, physics, disturbance, action_types=ACTION_TYPES) -> dict:
+                      render_size, physics, disturbance, safety=None, action_types=ACTION_TYPES) -> dict:
     """The shared fields of :class:`ModuleTaskConfig`, parsed and validated (ranges in :data:`ARGS`);
     ``action_types``: those the calling env flies. The caller checks what depends on its bodies
     (:meth:`DomainRandomization.check_fits`, the arena layout)."""
     if action_type not in action_types:
         ARGS["action_type"].parse(action_type)  # names the valid ones of the table, or ...
         raise ValueError(f"action_type must be one of {list(action_types)}, got {action_type!r}")
+    ARGS["safety"].parse(safety)
+    if safety is not None and action_type != "residual_acceleration":
+        raise ValueError(f"safety={safety!r} filters the position-loop residual: it needs "
+                         f"action_type='residual_acceleration', got action_type={action_type!r}")
     sensors = _parse_sensors(sensor_noise, rates.control_hz)
     dr = DomainRandomization.parse(domain_randomization)
     if dr is not None:
@@ -352,5 +358,5 @@ def parse_module_task(*, action_type, sensor_noise, domain_randomization, rates:
         effort_weight=ARGS["effort_weight"].parse(effort_weight), tilt_weight=ARGS["tilt_weight"].parse(tilt_weight),
         arena=parse_arena(arena), max_tilt=ARGS["max_tilt"].parse(max_tilt),
         residual_scale=ARGS["residual_scale"].parse(residual_scale), render_size=parse_render_size(render_size),
-        physics=PhysicsModel.parse(physics), disturbance=Disturbance.parse(disturbance),
+        physics=PhysicsModel.parse(physics), disturbance=Disturbance.parse(disturbance), safety=safety,
     )
