@@ -12,7 +12,7 @@ import pytest
 
 import splitflyer_env  # noqa: F401
 from splitflyer_env import splitflyer_v0
-from splitflyer_env.task.safety import GEOFENCE_MARGIN, GEOFENCE_RATE, geofence, geofence_bounds
+from splitflyer_env.task.safety import GEOFENCE_MARGIN, GEOFENCE_RATE, apply_geofence, geofence, geofence_bounds
 
 BI = "SplitFlyer/Bicopter-v0"
 ARENA = (1.5, 1.5, 2.5)
@@ -35,6 +35,13 @@ def test_bounds_are_the_exponential_barrier():
     np.testing.assert_array_equal(geofence(big, p, v, ARENA), hi)
     np.testing.assert_array_equal(geofence(-big, p, v, ARENA)[:, :2], lo[:, :2])
     assert hi[1, 0] < 0  # past the margin: the barrier pulls back
+    # the compiled in-place filter the envs run gives the numpy reference's floats
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pp, vv, rr = rng.uniform(-2, 2, (50, 3)), rng.uniform(-2, 2, (50, 3)), rng.uniform(-20, 20, (50, 3))
+        want = geofence(rr, pp, vv, ARENA)
+        apply_geofence(rr, pp, vv, ARENA)
+        np.testing.assert_array_equal(rr, want)
 
 
 def _fly(safety, push, steps=600, vehicle=BI, **kw):

@@ -22,6 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._jit import jit
+
+_jit = jit()
+
 SAFETY_FILTERS = ("geofence",)
 GEOFENCE_MARGIN = 0.3  # m inside each wall: modelling choice, a body length (120 mm) plus the bicopter's ~15 cm hover error
 GEOFENCE_RATE = 2.0  # rad/s, w of the barrier's critically damped approach: modelling choice, slower than the position loop (~3 rad/s) so it never fights it
@@ -50,4 +54,34 @@ def geofence(residual: np.ndarray, pos: np.ndarray, vel: np.ndarray, arena, marg
     return np.where(out < lo, np.minimum(lo, hi), out)
 
 
-__all__ = ["SAFETY_FILTERS", "GEOFENCE_MARGIN", "GEOFENCE_RATE", "geofence_bounds", "geofence"]
+@_jit
+def geofence_inplace(r, pos, vel, ax, ay, az, margin, rate):
+    """:func:`geofence` of rows ``r`` (..., 3 flattened to (n, 3)) in place, compiled (the envs' hot
+    path; the same floats as the numpy reference, tested)."""
+    k0 = rate * rate
+    k1 = 2.0 * rate
+    walls = (ax - margin, ay - margin, az - margin)
+    n = r.shape[0]
+    for j in range(n):
+        for i in range(3):
+            hi = k0 * (walls[i] - pos[j, i]) - k1 * vel[j, i]
+            v = r[j, i]
+            if v > hi:
+                v = hi
+            if i < 2:
+                lo = -k0 * (walls[i] + pos[j, i]) - k1 * vel[j, i]
+                if v < lo:
+                    v = min(lo, hi)
+            r[j, i] = v
+
+
+def apply_geofence(residual: np.ndarray, pos: np.ndarray, vel: np.ndarray, arena, margin: float = GEOFENCE_MARGIN,
+                   rate: float = GEOFENCE_RATE) -> None:
+    """:func:`geofence` of ``residual`` (..., 3), C-contiguous float64, in place (compiled)."""
+    n = residual.size // 3
+    geofence_inplace(residual.reshape(n, 3), np.ascontiguousarray(pos).reshape(n, 3),
+                     np.ascontiguousarray(vel).reshape(n, 3), float(arena[0]), float(arena[1]), float(arena[2]),
+                     float(margin), float(rate))
+
+
+__all__ = ["SAFETY_FILTERS", "GEOFENCE_MARGIN", "GEOFENCE_RATE", "geofence_bounds", "geofence", "apply_geofence"]
