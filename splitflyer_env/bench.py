@@ -6,7 +6,9 @@ Each figure is the best of several repeats (``--repeats``) of a timed loop after
 (numba compiles on first use, about 10 s plus the parallel builds; the cache makes later runs
 start fast). Prints the machine. ``--quick``: tiny sizes and one short repeat, to check that the
 benchmark runs (its figures are not meaningful). ``--only TEXT``: only the env rows whose label
-contains TEXT (e.g. ``--only residual``; the physics rows are skipped then).
+contains TEXT (e.g. ``--only residual``; the physics rows are skipped then). The ``part`` rows say
+where an env-step's time goes (physics, the control period with the on-board firmware, sensors,
+task, the shell; :func:`splitflyer_env.bench_envs.bench_step_parts`).
 """
 
 from __future__ import annotations
@@ -105,6 +107,11 @@ def main(argv=None) -> None:
             return tuple(c for c in cases if args.only is None or args.only in c[0])
 
         rows += bench_envs(repeats=repeats, min_time=min_time, cases=pick(QUICK_CASES if args.quick else CASES))
+        if args.only is None or "part" in args.only:
+            from .bench_envs import PART_CASES, bench_step_parts
+
+            rows += bench_step_parts(repeats=repeats, min_time=min_time, worlds=(1, 16) if args.quick else (1, 1024),
+                                     cases=PART_CASES[:1] if args.quick else PART_CASES)
         if args.quick:
             rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_QUICK), num_worlds=8)
         else:

@@ -71,6 +71,61 @@ def bench_envs(repeats: int = 5, min_time: float = 0.3, cases=CASES) -> list[tup
     return out
 
 
+PART_CASES = (("Bicopter-v0", "SplitFlyer/Bicopter-v0", "residual"), ("Bicopter-v0", "SplitFlyer/Bicopter-v0", "motor"),
+              ("Quadcopter-v0", "SplitFlyer/Quadcopter-v0", "residual"))
+
+
+def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), cases=PART_CASES) -> list[tuple[str, float]]:
+    """Where an env-step's time goes, microseconds per env-step (per world at N > 1), each part timed
+    alone on the env's own engine (so the next bottleneck is visible):
+
+    * ``physics``: the control period's RK4 steps alone (``Simulator.step`` at the hover thrusts);
+    * ``control period``: :meth:`FlightTaskCore.act`, i.e. the action map, the rig's control period
+      (physics, motors and the compiled on-board firmware) and the disturbances;
+    * ``sensors``: the rig's measurement (mocap delay line, filter, gyro);
+    * ``task``: :meth:`FlightTaskCore.evaluate_sense`, i.e. the measurement, the baseline's ground
+      tick (residual types), reference, reward terms and the observation, less ``sensors``;
+    * ``env.step``: the whole step through the Gymnasium shell (``shell`` = it less the control
+      period and the evaluation: validation, info dicts, copies; a difference of best-of timings,
+      so on a busy machine it can come out slightly negative)."""
+    register_envs()
+    out = []
+    for name, env_id, action_type in cases:
+        for n in worlds:
+            if n == 1:
+                env = gym.make(env_id, action_type=action_type, max_episode_steps=10**9)
+            else:
+                env = gym.make_vec(env_id, num_envs=n, action_type=action_type, max_episode_steps=10**9)
+            env.reset(seed=0)
+            core = env.unwrapped.core
+            a = np.asarray(core.a_hover, dtype=np.float32)
+            act = a if n == 1 else np.tile(a, (n, 1))
+            sim = core.sim
+            hover = np.full((n, sim.num_rotors), core.params.hover_thrust_per_motor)
+            sub = core.cfg.rates.physics_hz // core.cfg.rates.control_hz
+            us = 1e6 / n
+
+            def rate(fn, us=us):
+                return us / best_rate(fn, 1, min_time, repeats)
+
+            parts = {
+                "physics": rate(lambda sim=sim, hover=hover, sub=sub: sim.step(hover, n_steps=sub)),
+                "control period": rate(lambda core=core, act=act: core.act(act)),
+                "sensors": rate(lambda core=core: core.rig.measure()),
+                "evaluation": rate(lambda core=core: core.evaluate_sense()),
+                "env.step": rate(lambda env=env, act=act: env.step(act)),
+            }
+            tag = f"part {name} {action_type} N={n}"
+            out += [(f"{tag} physics us/env-step", parts["physics"]),
+                    (f"{tag} control period (physics + firmware) us/env-step", parts["control period"]),
+                    (f"{tag} sensors us/env-step", parts["sensors"]),
+                    (f"{tag} task (+ ground tick) us/env-step", parts["evaluation"] - parts["sensors"]),
+                    (f"{tag} shell us/env-step", parts["env.step"] - parts["control period"] - parts["evaluation"]),
+                    (f"{tag} env.step us/env-step", parts["env.step"])]
+            env.close()
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=5)

@@ -176,6 +176,11 @@ def test_bench_quick_runs():
     r = _python(["-W", "error", "-m", "splitflyer_env.bench", "--quick"], timeout=300)
     rows = [ln for ln in r.stdout.splitlines() if "/s" in ln]
     assert any("physics N=   64" in ln for ln in rows) and any("make_vec" in ln for ln in rows), r.stdout
+    # where an env-step's time goes: one row per part, positive times for the timed parts
+    parts = {ln.split(" us/env-step")[0]: float(ln.split()[-1].replace(",", "")) for ln in r.stdout.splitlines()
+             if "us/env-step" in ln}
+    for part in ("physics", "control period (physics + firmware)", "sensors", "env.step"):
+        assert parts[f"part Bicopter-v0 residual N=1 {part}"] > 0.0, (part, r.stdout)
     assert "error" not in r.stderr.lower(), r.stderr
     # negative control: an unknown flag is refused
     bad = _python(["-m", "splitflyer_env.bench", "--quik"], check=False)
