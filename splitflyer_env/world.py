@@ -248,12 +248,17 @@ class SplitFlyerWorld:
         self.modules.set_external_torque(tm)
 
     # ----------------------------------------------------------------- reset
+    def _restore_attachment(self, idx) -> None:
+        """A new episode of robots ``idx``: a re-docked body gets its attachment (and its
+        parameters) back."""
+        for r in idx[~self.has_attachment[idx]]:
+            self.quad.set_params(self.robot_params[int(r)], [int(r)])
+        self.has_attachment[idx] = True
+
     def reset_docked(self, robots, **state) -> None:
         """Start ``robots`` docked; ``state`` as :meth:`FlightRig.reset` (quadcopter body)."""
         idx = self._idx(robots)
-        for r in idx[~self.has_attachment[idx]]:  # a re-docked body gets its attachment back
-            self.quad.set_params(self.robot_params[int(r)], [int(r)])
-        self.has_attachment[idx] = True
+        self._restore_attachment(idx)
         self.docked[idx] = True
         self.module_alive[idx] = False
         self.split_time[idx] = np.nan
@@ -266,9 +271,7 @@ class SplitFlyerWorld:
         """Start ``robots`` as two separate bicopters; ``state`` values are per module row
         ((2k, ...) arrays for rows :meth:`rows`, or one value for all), as :meth:`FlightRig.reset`."""
         idx = self._idx(robots)
-        for r in idx[~self.has_attachment[idx]]:
-            self.quad.set_params(self.robot_params[int(r)], [int(r)])
-        self.has_attachment[idx] = True
+        self._restore_attachment(idx)
         self.docked[idx] = False
         self.module_alive[idx] = True
         self.split_time[idx] = 0.0
@@ -382,11 +385,11 @@ class SplitFlyerWorld:
         q, m = self.quad, self.modules
         rows = self.rows(idx)
         xm = m.sim.state[rows].reshape(idx.size, N_MODULES, -1)
-        for r in idx:
-            q.set_params(redocked_params(self.robot_params[int(r)]), [int(r)])
         x = np.empty((idx.size, STATE_DIM + 4))
         for j, r in enumerate(idx):  # each robot's own (possibly randomised) modules
-            x[j] = dock_module_states(xm[j:j + 1, 0], xm[j:j + 1, 1], redocked_params(self.robot_params[int(r)]))[0]
+            body = redocked_params(self.robot_params[int(r)])
+            q.set_params(body, [int(r)])
+            x[j] = dock_module_states(xm[j:j + 1, 0], xm[j:j + 1, 1], body)[0]
         q.sim.state[idx] = x
         q.sim._plat[idx] = 0.0
         q.sim._diag[idx] = 0.0

@@ -11,6 +11,7 @@ from _ma_oracle import ma_slots
 import splitflyer_env  # noqa: F401
 from splitflyer_env import splitflyer_v0
 from splitflyer_env.experiments.transfer import (
+    MirroredPolicy,
     action_signs,
     fly_split_modules,
     mirror_action,
@@ -151,6 +152,56 @@ def test_mirror_maps_cw_onto_ccw_exactly(action_type):
     assert res[True] < 1e-6, res
     if action_type != "motor":  # (the mirror keeps the propellers: motor actions map to themselves)
         assert res[False] > 1e-2, res  # negative control: the unmirrored actions
+
+
+class _Linear:
+    """A deterministic, stateful test policy: a fixed linear map of the observation (clipped), which
+    counts its resets."""
+
+    def __init__(self, n_obs, n_act):
+        self.W = np.random.default_rng(3).normal(scale=0.05, size=(n_act, n_obs))
+        self.resets = 0
+
+    def reset(self):
+        self.resets += 1
+
+    def __call__(self, obs):
+        return np.clip(np.asarray(obs, dtype=float) @ self.W.T, -1, 1).astype(np.float32)
+
+
+@pytest.mark.parametrize("action_type", ["residual_acceleration", "thrust_torque"])
+def test_mirrored_policy_flies_the_ccw_module_as_the_cw_one(action_type):
+    """A policy for the CW module flown through MirroredPolicy on the CCW module from the mirrored
+    start: the CCW module's mirrored observations equal the CW module's under the policy itself, step
+    by step (perfect sensors); reset() reaches the policy; negative control: the policy unmirrored on
+    the CCW module does not."""
+    kw = dict(action_type=action_type, sensor_noise=False, episode_length=3.0)
+    opt = dict(position=(0.1, -0.05, 1.0), velocity=(0.1, 0.2, 0.0), tilt=(0.03, -0.02), yaw=0.4, yaw_rate=33.0)
+    cw = gym.make("SplitFlyer/Bicopter-v0", module="cw", **kw).unwrapped
+    o1, _ = cw.reset(seed=0, options=opt)
+    R = np.diag(M) @ quat_to_rot(cw.core.sim.quaternion[:1])[0] @ np.diag(M)
+    roll, pitch, yaw = _euler_zyx(R)
+    mopt = dict(position=M * opt["position"], velocity=M * opt["velocity"], tilt=(roll, pitch), yaw=yaw,
+                yaw_rate=-opt["yaw_rate"])
+    L = cw.core.layout
+    policy = _Linear(L.size, cw.action_space.shape[0])
+    res = {}
+    for mirrored in (True, False):
+        ccw = gym.make("SplitFlyer/Bicopter-v0", module="ccw", **kw).unwrapped
+        o2, _ = ccw.reset(seed=0, options=mopt)
+        cw.reset(seed=0, options=opt)
+        o1 = cw.core.obs[0].copy()
+        pol = MirroredPolicy(policy, L, action_type) if mirrored else policy
+        pol.reset()
+        err = 0.0
+        for _ in range(150):
+            o1, *_ = cw.step(policy(o1))
+            o2, *_ = ccw.step(pol(o2))
+            err = max(err, float(np.abs(mirror_observation(o2, L, action_type) - o1).max()))
+        res[mirrored] = err
+    assert res[True] < 1e-6, res
+    assert res[False] > 1e-2, res
+    assert policy.resets == 2
 
 
 def test_mirror_is_an_involution_and_names_bad_types():

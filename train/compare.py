@@ -39,6 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from splitflyer_env.bench import cpu_model
+
 from .common import REPO, TrainedPolicy, _git_commit
 from .config import load
 
@@ -543,17 +545,6 @@ def multiagent_section(ma: dict | None) -> str:
     lines += ["", f"Shared residual PPO over {len(rates)} seeds: mean success {100 * np.mean(rates):.0f} % "
               f"(baseline {100 * b['success_rate']:.0f} %).", ""]
     return "\n".join(lines)
-
-
-def cpu_model() -> str:
-    """The CPU's model name (Linux: /proc/cpuinfo), else the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def write_report(out: Path, sections: list[str], args_line: str, spec: dict, quick: bool, git: dict) -> Path:

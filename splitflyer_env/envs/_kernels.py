@@ -44,8 +44,8 @@ EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE, EV_TERM, EV_TRUNC, EV_TIME = (T_CRASH
                                                                          T_TRUNC, T_TIME)
 EV_SIZE = T_SIZE
 # consts scalars
-C_MAX_STEPS, C_ACT_DIM, C_DT = range(3)
-C_VEC = 3
+C_MAX_STEPS, C_DT = range(2)
+C_VEC = 2
 C_TASK = C_VEC  # the task constants row (TC_SIZE)
 C_BASE = C_TASK + TC_SIZE  # tt_offset (base_dim), then tt_scale (base_dim)
 

@@ -260,11 +260,9 @@ class FlightTaskCore:
         self.ev = np.zeros((n, K.EV_SIZE))
         self.nonfinite = np.zeros(n, dtype=bool)
         self.step_count = np.zeros(n, dtype=np.int64)
-        m = self.act_dim
         mb = self.base_u.shape[1]
         c = np.zeros(K.consts_size(mb))
         c[K.C_MAX_STEPS] = self.max_steps
-        c[K.C_ACT_DIM] = m
         c[K.C_DT] = self.dt
         c[K.C_TASK:K.C_TASK + TC_SIZE] = task_constants(cfg)
         c[K.C_BASE:K.C_BASE + mb] = tt_offset[:mb]
