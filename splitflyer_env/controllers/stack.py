@@ -31,6 +31,9 @@ from .bicopter import BicopterController, BicopterGains
 from .mode import BICOPTER, QUAD, ModeDetector
 from .quad import MODULE_MOTORS, QuadController, QuadGains, _mixer_inverse, board_attitudes, board_estimates
 
+# no board attitude estimates for two boards (the mocap rotation restarts them): empty, shared by every call
+_NO_ATT_2 = np.zeros((0, 2, 3, 3))
+
 
 def _module_slot(module: BicopterParams) -> int:
     """Quad slot of a module: 0 = CW (motors 0, 1), 1 = CCW (motors 2, 3)."""
@@ -325,8 +328,7 @@ class ModuleFlightSoftware:
         k = rows.shape[0]
         bad = a._bad[:k]
         fw = tuple(zip(a.firmware, b.firmware))
-        no_att = np.zeros((0, 2, 3, 3))  # the mocap rotation restarts the attitude estimates
-        err = FW.quad_ground_ticks(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, no_att,
+        err = FW.quad_ground_ticks(rows, meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, _NO_ATT_2,
                                    np.ascontiguousarray(ref), bad, *fw, out)
         if err >= 0:  # pragma: no cover - only non-finite references get here (the envs' are finite)
             raise ValueError(f"non-finite reference in row {err % k}")
