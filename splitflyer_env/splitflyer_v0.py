@@ -170,7 +170,8 @@ by side along y, ``robot_spacing`` apart), ``params`` (``QuadParams``), ``sensor
 paper's idealised model; ``"full"``: ``PhysicsModel.full()``, rotor momentum, rotor-speed drag,
 asymmetric motor lag, the Cheeseman-Bennett ground effect and the launch release on that thrust;
 or a ``PhysicsModel``; anything else raises ``ValueError``), ``safety`` (default None; ``"geofence"`` with ``residual_acceleration``: each agent's residual
-filtered by the arena barrier of :mod:`splitflyer_env.task.safety`, as in the single-agent envs),
+filtered by the arena barrier of :mod:`splitflyer_env.task.safety`, ``"envelope"``: by its tracking
+tube and then the barrier, as in the single-agent envs),
 ``disturbance`` (default None; "lab":
 the baseline report's calibrated air-flow force, as in the single-agent envs, one process per
 robot felt by its docked body and after the split by both modules), ``render_mode`` ("rgb_array" /

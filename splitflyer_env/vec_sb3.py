@@ -148,11 +148,32 @@ class SplitFlyerSB3VecEnv(VecEnv):
 
 
 def make_sb3_vec_env(env_id: str = "SplitFlyer/Bicopter-v0", num_envs: int = 8, seed: int | None = None,
-                     **kwargs) -> SplitFlyerSB3VecEnv:
+                     groups: Sequence[dict] | None = None, **kwargs) -> VecEnv:
     """``gymnasium.make_vec(env_id, num_envs, autoreset_mode=SAME_STEP, **kwargs)`` wrapped for SB3.
 
     ``seed`` (optional) is used at the first ``reset()`` (world i: ``seed + i``).
+    ``groups`` (optional): a list of env-argument dicts laid over ``kwargs``, one per group of
+    worlds; the ``num_envs`` worlds are split between them in order, as evenly as they go (the
+    first ``num_envs % len(groups)`` groups get one more), into a :class:`ConcatSB3VecEnv`. E.g.
+    ``groups=[{"physics": "report"}, {"physics": "full"}]`` trains on both physics models at once.
     """
+    if groups is not None:
+        if isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups) or not groups:
+            raise ValueError(f"groups must be a non-empty list of env-argument dicts, got {groups!r}")
+        from .envs.config import ARGS as _ARGS
+        from .envs.config import check_seed as _check_seed
+
+        _ARGS["num_envs"].parse(num_envs)
+        _check_seed(seed)
+        if num_envs < len(groups):
+            raise ValueError(f"num_envs={num_envs} is fewer than the {len(groups)} groups: each group needs a world")
+        q, r = divmod(int(num_envs), len(groups))
+        sizes = [q + (k < r) for k in range(len(groups))]
+        parts = [make_sb3_vec_env(env_id, n, None, **{**kwargs, **g}) for n, g in zip(sizes, groups)]
+        out = ConcatSB3VecEnv(parts)
+        if seed is not None:
+            out.seed(seed)
+        return out
     from . import register_envs
     from ._args import Arg
     from .envs.config import ARGS, check_seed
@@ -175,4 +196,75 @@ def make_sb3_vec_env(env_id: str = "SplitFlyer/Bicopter-v0", num_envs: int = 8, 
     return out
 
 
-__all__ = ["SplitFlyerSB3VecEnv", "make_sb3_vec_env"]
+class ConcatSB3VecEnv(VecEnv):
+    """Several SB3 ``VecEnv`` s of one observation and action space as one (no copies of the worlds):
+    world i of the whole is world i - offset of the part holding it, in order. The training env of
+    a mixed distribution, e.g. both physics models in one batch (:func:`make_sb3_vec_env` ``groups``).
+    Seeds and options set on the whole reach each part's worlds at the next ``reset()``."""
+
+    def __init__(self, parts: Sequence[VecEnv]):
+        parts = list(parts)
+        if not parts:
+            raise ValueError("ConcatSB3VecEnv needs at least one vec env")
+        for k, part in enumerate(parts):
+            if part.observation_space != parts[0].observation_space or part.action_space != parts[0].action_space:
+                raise ValueError(f"part {k} has observation / action spaces {part.observation_space} / "
+                                 f"{part.action_space}, part 0 {parts[0].observation_space} / {parts[0].action_space}: "
+                                 "the parts of one vec env must share them")
+        self.parts = parts
+        self._bounds = np.cumsum([0] + [p.num_envs for p in parts])
+        self._actions: np.ndarray | None = None
+        super().__init__(int(self._bounds[-1]), parts[0].observation_space, parts[0].action_space)
+
+    def _slices(self):
+        return [(part, slice(int(a), int(b))) for part, a, b in zip(self.parts, self._bounds[:-1], self._bounds[1:])]
+
+    def reset(self):
+        obs = []
+        for part, sl in self._slices():
+            part._seeds, part._options = self._seeds[sl], self._options[sl]  # SB3's VecEnv fields, consumed by reset()
+            obs.append(part.reset())
+        self.reset_infos = [d for part in self.parts for d in part.reset_infos]
+        self._reset_seeds()
+        self._reset_options()
+        return np.concatenate(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+        for part, sl in self._slices():
+            part.step_async(self._actions[sl])
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        self._actions = None
+        outs = [part.step_wait() for part in self.parts]
+        self.reset_infos = [d for part in self.parts for d in part.reset_infos]
+        return (np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs]),
+                np.concatenate([o[2] for o in outs]), [d for o in outs for d in o[3]])
+
+    def close(self) -> None:
+        for part in self.parts:
+            part.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [im for part in self.parts for im in part.get_images()]
+
+    def _per_world(self, fn, indices: VecEnvIndices) -> list[Any]:
+        values = [v for part in self.parts for v in fn(part)]
+        return [values[i] for i in self._get_indices(indices)]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return self._per_world(lambda part: part.get_attr(attr_name), indices)
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError("the worlds of a batched env share their attributes; set them on .parts[k]")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        return self._per_world(lambda part: part.env_method(method_name, *method_args, **method_kwargs), indices)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return self._per_world(lambda part: part.env_is_wrapped(wrapper_class), indices)
+
+
+__all__ = ["ConcatSB3VecEnv", "SplitFlyerSB3VecEnv", "make_sb3_vec_env"]

@@ -215,6 +215,46 @@ def test_sb3_adapter_same_step_semantics():
     venv.close()
 
 
+def test_sb3_groups_are_their_parts_side_by_side():
+    """``make_sb3_vec_env(groups=...)``: world i of the whole is world i of its part, seeded as the whole
+    (s + i), with that group's arguments: the same floats as the parts built alone."""
+    pytest.importorskip("stable_baselines3")
+    from splitflyer_env.vec_sb3 import ConcatSB3VecEnv, make_sb3_vec_env
+
+    common = dict(episode_length=0.2, action_type="residual_acceleration", domain_randomization=True)
+    whole = make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=5, seed=3,
+                             groups=[{"physics": "report"}, {"physics": "full"}], **common)
+    assert isinstance(whole, ConcatSB3VecEnv) and [p.num_envs for p in whole.parts] == [3, 2]  # 5 = 3 + 2
+    a = make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=3, seed=3, physics="report", **common)
+    b = make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=2, seed=6, physics="full", **common)
+    wrong = make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=2, seed=6, physics="report", **common)
+    obs, oa, ob, ow = whole.reset(), a.reset(), b.reset(), wrong.reset()
+    np.testing.assert_array_equal(obs, np.concatenate([oa, ob]))
+    rng = np.random.default_rng(0)
+    differs = False
+    for _ in range(25):  # past the 0.2 s episodes: the autoresets too
+        act = rng.uniform(-1, 1, (5, 3)).astype(np.float32)
+        obs, rew, done, infos = whole.step(act)
+        (oa, ra, da, ia), (ob, rb, db, ib) = a.step(act[:3]), b.step(act[3:])
+        ow, *_ = wrong.step(act[3:])
+        np.testing.assert_array_equal(obs, np.concatenate([oa, ob]))
+        np.testing.assert_array_equal(rew, np.concatenate([ra, rb]))
+        np.testing.assert_array_equal(done, np.concatenate([da, db]))
+        assert [set(i) for i in infos] == [set(i) for i in ia + ib]
+        differs |= not np.array_equal(ob, ow)
+    assert differs  # negative control: the second group's physics matters
+    assert whole.get_attr("num_envs", indices=[0, 4]) == [3, 2]
+    whole.seed(9)  # a new seed reaches each part's worlds as the whole's (s + i)
+    np.testing.assert_array_equal(whole.reset()[3], make_sb3_vec_env(
+        "SplitFlyer/Bicopter-v0", num_envs=1, seed=12, physics="full", **common).reset()[0])
+    for bad, match in (({"physics": "full"}, "non-empty list"), ([], "non-empty list"),
+                       ([{"physics": "report"}] * 6, "fewer than the 6 groups")):
+        with pytest.raises(ValueError, match=match):
+            make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=5, groups=bad)
+    with pytest.raises(ValueError, match="share them"):
+        ConcatSB3VecEnv([a, make_sb3_vec_env("SplitFlyer/Bicopter-v0", num_envs=1, action_type="motor")])
+
+
 @pytest.mark.slow
 def test_ppo_smoke_on_vector_env():
     pytest.importorskip("stable_baselines3")

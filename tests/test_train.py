@@ -33,10 +33,14 @@ def tiny(name: str, *extra: str) -> C.TrainConfig:
 def test_committed_configs_load(path):
     cfg = C.load(path)
     assert cfg.env_id in C.ENV_IDS and cfg.algo in C.ALGOS
-    if "residual_acceleration" in path.stem:
+    if "residual_acceleration" in path.stem or "safe_residual" in path.stem:
         assert cfg.env_kwargs["action_type"] == "residual_acceleration" and cfg.residual_init
     elif "residual" in path.stem:
         assert cfg.env_kwargs["action_type"] == "residual" and cfg.residual_init
+    if "safe_residual" in path.stem:  # issue 18's row: on the tuned baseline, in the safety layer, every start
+        assert cfg.baseline_gains and cfg.env_kwargs["safety"] == "geofence"
+        assert set(cfg.env_kwargs["start"]) == {"hover", "launch_platform", "hand_throw"}
+        assert {g.get("physics") for g in cfg.env_groups} == {"report", "full"}
     if "scratch" in path.stem:
         assert cfg.env_kwargs["action_type"] == "thrust_torque" and not cfg.residual_init
 
@@ -82,6 +86,42 @@ def test_unknown_env_argument_is_reported_by_the_env():
     cfg = C.load(None, ["env_kwargs.trajectroy=circle", "num_envs=2"])
     with pytest.raises(ValueError, match=r"unknown keyword arguments \['trajectroy'\].*trajectory"):
         common.make_env(cfg)
+
+
+def test_baseline_gains_path_gives_the_env_the_tuned_gains(tmp_path):
+    """``baseline_gains`` (a tuned-baseline path) reaches the env as that gains object: residual 0 then
+    flies the tuned baseline, not the calibrated one (negative control)."""
+    from train.tune_baseline import load_gains
+
+    path = "train/models/bicopter_tuned_baseline"
+    cfg = C.load(None, ["num_envs=2", f"baseline_gains={path}", "env_kwargs.action_type=residual_acceleration"])
+    gains = load_gains(REPO / path)[0]
+    assert common.env_kwargs(cfg)["baseline_gains"] == gains and "baseline_gains" not in cfg.env_kwargs
+    calibrated = C.load(None, ["num_envs=2", "env_kwargs.action_type=residual_acceleration"])
+    tuned_env, cal_env = common.make_env(cfg), common.make_env(calibrated)
+    assert tuned_env.venv.core.cfg.baseline_gains == gains
+    tuned_env.reset(), cal_env.reset()
+    for _ in range(30):
+        ot, *_ = tuned_env.step(np.zeros((2, 3), np.float32))
+        oc, *_ = cal_env.step(np.zeros((2, 3), np.float32))
+    assert not np.array_equal(ot, oc)
+    with pytest.raises(ValueError, match="does not exist"):
+        common.make_env(C.load(None, ["baseline_gains=no/such/dir", "env_kwargs.action_type=residual_acceleration"]))
+    with pytest.raises(ValueError, match="not both"):
+        C.from_dict({"baseline_gains": path, "env_kwargs": {"baseline_gains": {}}})
+
+
+def test_env_groups_split_the_worlds_and_are_checked():
+    cfg = C.load(None, ["num_envs=3", "env_kwargs.episode_length=0.2",
+                        'env_groups=[{physics = "report"}, {physics = "full"}]'])
+    venv = common.make_env(cfg)
+    assert [(p.num_envs, p.venv.core.cfg.physics.rotor_inertia) for p in venv.parts] == [(2, False), (1, True)]
+    for bad, match in (('env_groups=[{}]', "non-empty env-argument tables"), ("env_groups=[1]", "tables"),
+                       ('env_groups=[{physics = "full"}, {physics = "full"}]', "at least as many worlds")):
+        with pytest.raises(ValueError, match=match):
+            C.load(None, ["num_envs=1", bad])
+    with pytest.raises(ValueError, match="multi-agent"):
+        C.load(None, ["env_id=splitflyer_v0", 'env_groups=[{physics = "full"}]'])
 
 
 def test_cli_error_exits_cleanly(capsys):
@@ -287,9 +327,11 @@ def test_compare_quick_writes_a_report_with_every_column(tmp_path):
     for vehicle, conds in compare.CONDITIONS.items():
         for cond in conds:
             assert f"### {cond}" in text
-        for name, _, _ in compare._row_specs(vehicle):
+        for name, *_ in compare._row_specs(vehicle):
             assert f"| {name} |" in text
-    assert text.count("(held out: never seen in training)") == 2 * 3
+        assert any(f"### {c}" in text and compare.is_full_physics(c) for c in conds)
+    assert text.count("(held out: never seen in training)") == 2 * 3 * 2  # vehicles x held out x physics
+    assert text.count("Safety targets (issue 18") == 2 and text.count("safety targets met") == 2
     assert "shared residual PPO" in text and "Multi-agent" in text
     # the Bicopter-v0 policy on the split modules: every row, with numbers (a split is flown in --quick)
     assert "### A Bicopter-v0 policy on the split modules" in text

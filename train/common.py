@@ -51,18 +51,31 @@ def set_threads(n: int, numba_threads: int | None = None) -> None:
 
 
 # --------------------------------------------------------------------------- env
+def env_kwargs(cfg: TrainConfig) -> dict:
+    """The env arguments of ``cfg``: its ``env_kwargs`` with ``baseline_gains`` (a tuned-baseline
+    path) read into the gains object the env takes."""
+    kwargs = dict(cfg.env_kwargs)
+    if cfg.baseline_gains:
+        from .tune_baseline import load_gains
+
+        path = Path(cfg.baseline_gains)
+        kwargs["baseline_gains"] = load_gains(path if path.is_absolute() else REPO / path)[0]
+    return kwargs
+
+
 def make_env(cfg: TrainConfig, seed: int | None = None):
-    """The training VecEnv (native batched env through the SB3 adapter, frame-stacked if
-    ``frame_stack`` > 1), not yet normalised."""
+    """The training VecEnv (native batched env through the SB3 adapter; ``env_groups``: one per
+    group, concatenated; frame-stacked if ``frame_stack`` > 1), not yet normalised."""
     seed = cfg.env_seed if seed is None else seed
     if cfg.multiagent:
         from splitflyer_env.multiagent.vector import make_sb3_multiagent_vec_env
 
-        venv = make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, **cfg.env_kwargs)
+        venv = make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, **env_kwargs(cfg))
     else:
         from splitflyer_env.vec_sb3 import make_sb3_vec_env
 
-        venv = make_sb3_vec_env(cfg.env_id, num_envs=cfg.num_envs, seed=seed, **cfg.env_kwargs)
+        venv = make_sb3_vec_env(cfg.env_id, num_envs=cfg.num_envs, seed=seed, groups=cfg.env_groups or None,
+                                **env_kwargs(cfg))
     if cfg.frame_stack > 1:
         from stable_baselines3.common.vec_env import VecFrameStack
 

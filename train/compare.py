@@ -85,6 +85,19 @@ CONDITIONS = {
         **_COMMON,
     },
 }
+# every condition again under physics="full" (PhysicsModel.full(): rotor inertia, rotor-speed drag,
+# asymmetric motor lag, classical ground effect, ...): a model the "report"-trained rows never met
+FULL_PHYSICS = " [physics=full]"
+for _conds in CONDITIONS.values():
+    for _name, (_kw, _held, _what) in list(_conds.items()):
+        _conds[_name + FULL_PHYSICS] = ({**_kw, "physics": "full"}, _held,
+                                        _what + "; flown with `physics=\"full\"` (every effect of the simulator on)")
+
+
+def is_full_physics(cond: str) -> bool:
+    return cond.endswith(FULL_PHYSICS)
+
+
 HEADLINE = {"bicopter": "paper circle, DR", "quadcopter": "paper ellipse, DR"}
 HEADLINE_VEHICLE = "bicopter"  # its residual PPO rows get --headline-seeds (10) training seeds, the others --seeds (5)
 ENV_IDS = {"bicopter": "SplitFlyer/Bicopter-v0", "quadcopter": "SplitFlyer/Quadcopter-v0"}
@@ -107,6 +120,7 @@ class Row:
     policies: list = field(default_factory=list)
     runs: list = field(default_factory=list)
     env_kwargs: dict = field(default_factory=dict)
+    override: dict = field(default_factory=dict)  # env arguments laid over the trained interface (e.g. safety off)
     train_steps: list = field(default_factory=list)
     train_wall: list = field(default_factory=list)
     note: str = ""
@@ -115,16 +129,26 @@ class Row:
 # the two residual interfaces (the env's action types): on the position loop's acceleration (the
 # paper's attitude law stays in the loop) and on its (thrust, torque) command
 RESIDUAL_ROWS = ("residual PPO (acceleration)", "residual PPO (torque)")
+# issue 18: the acceleration residual on the tuned baseline, inside the safety layer, trained over the
+# deployment distribution; and the same policies flown with the safety layer off
+SAFE_ROW = "safe residual PPO (on tuned)"
+SAFE_OFF_ROW = "safe residual PPO, safety layer off"
+BASELINE_ROWS = ("calibrated baseline", "best-tuned baseline")
+HEADLINE_SEED_ROWS = (*RESIDUAL_ROWS, SAFE_ROW, SAFE_OFF_ROW)  # bicopter: --headline-seeds training seeds
 ROW_COLORS = {"residual PPO (acceleration)": "tab:blue", "residual PPO (torque)": "tab:purple",
-              "residual SAC (torque)": "tab:orange", "from scratch (PPO)": "tab:green"}
+              "residual SAC (torque)": "tab:orange", "from scratch (PPO)": "tab:green", SAFE_ROW: "tab:red",
+              SAFE_OFF_ROW: "tab:pink"}
 
 
-def _row_specs(vehicle: str) -> list[tuple[str, str, str]]:
-    return [("calibrated baseline", "baseline", ""), ("best-tuned baseline", "tuned", f"{vehicle}_tuned_baseline"),
-            ("residual PPO (acceleration)", "learned", f"{vehicle}_residual_acceleration_ppo"),
-            ("residual PPO (torque)", "learned", f"{vehicle}_residual_ppo"),
-            ("residual SAC (torque)", "learned", f"{vehicle}_residual_sac"),
-            ("from scratch (PPO)", "learned", f"{vehicle}_scratch_ppo")]
+def _row_specs(vehicle: str) -> list[tuple[str, str, str, dict]]:
+    """(row, kind, config, env arguments over the trained interface) of ``vehicle``'s table."""
+    return [("calibrated baseline", "baseline", "", {}), ("best-tuned baseline", "tuned", f"{vehicle}_tuned_baseline", {}),
+            (SAFE_ROW, "learned", f"{vehicle}_safe_residual_ppo", {}),
+            (SAFE_OFF_ROW, "learned", f"{vehicle}_safe_residual_ppo", {"safety": None}),
+            ("residual PPO (acceleration)", "learned", f"{vehicle}_residual_acceleration_ppo", {}),
+            ("residual PPO (torque)", "learned", f"{vehicle}_residual_ppo", {}),
+            ("residual SAC (torque)", "learned", f"{vehicle}_residual_sac", {}),
+            ("from scratch (PPO)", "learned", f"{vehicle}_scratch_ppo", {})]
 
 
 def _seed_dirs(models: Path, config: str, seeds: int) -> list[Path]:
@@ -140,11 +164,12 @@ def _seed_dirs(models: Path, config: str, seeds: int) -> list[Path]:
 
 
 def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> list[Row]:
+    from .common import env_kwargs
     from .tune_baseline import load_gains
 
     rows = []
-    for name, kind, config in _row_specs(vehicle):
-        row = Row(name, kind, config, env_kwargs={"action_type": "residual"})
+    for name, kind, config, override in _row_specs(vehicle):
+        row = Row(name, kind, config, env_kwargs={"action_type": "residual"}, override=override)
         if kind == "baseline":
             row.policies = [None]
             row.note = "residual action 0: the built-in controller with the paper-calibrated gains"
@@ -156,17 +181,20 @@ def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> l
             row.note = (f"Optuna, {data['trials']} trials, {data['env_steps']} env-steps; objective "
                         f"{data['calibrated_value']:.4f} -> {data['best_value']:.4f} on its tuning episodes")
         else:
-            n = headline_seeds if (name in RESIDUAL_ROWS and vehicle == HEADLINE_VEHICLE) else seeds
+            n = headline_seeds if (name in HEADLINE_SEED_ROWS and vehicle == HEADLINE_VEHICLE) else seeds
             for d in _seed_dirs(models, config, n):
                 pol = TrainedPolicy(d)
                 row.policies.append(pol)
                 row.runs.append(d)
                 row.train_steps.append(pol.metadata.get("num_timesteps", 0))
                 row.train_wall.append(pol.metadata.get("wall_clock_s", float("nan")))
-                iface = {k: v for k, v in pol.config.env_kwargs.items() if k not in CONDITION_KEYS}
+                iface = {k: v for k, v in env_kwargs(pol.config).items() if k not in CONDITION_KEYS}
+                iface.update(override)
                 if row.env_kwargs != {"action_type": "residual"} and row.env_kwargs != iface:
                     raise ValueError(f"the seeds of {config} were trained with different env interfaces")
                 row.env_kwargs = iface
+            if override:
+                row.note = f"{config}, flown with " + ", ".join(f"{k}={v!r}" for k, v in override.items())
         rows.append(row)
     return rows
 
@@ -383,6 +411,8 @@ def learning_curves_figure(vehicle: str, rows: list[Row], path: Path) -> None:
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
     for row in rows:
+        if row.override:  # the same runs as another row's
+            continue
         for k, run in enumerate(row.runs):
             c = _read_curves(run)
             lab = row.name if k == 0 else None
@@ -407,7 +437,8 @@ def trajectory_figure(vehicle: str, results: dict, path: Path, dt: float) -> Non
     cond = HEADLINE[vehicle]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     ref_drawn = False
-    for name, c in (("calibrated baseline", "k"), *((r, ROW_COLORS[r]) for r in RESIDUAL_ROWS)):
+    for name, c in (("calibrated baseline", "k"), ("best-tuned baseline", "0.4"),
+                    *((r, ROW_COLORS[r]) for r in (*RESIDUAL_ROWS, SAFE_ROW))):
         if name not in results[cond]:
             continue
         tr = results[cond][name].get("trace")
@@ -454,7 +485,7 @@ def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
              "row [95 % interval] | >= 30 % cut, success no lower | no worse than best-tuned (h-RMS IQM) |",
              "|---|---|---|---|---|---|---|---|"]
     for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
-        if cond != HEADLINE[vehicle] and not held_out:
+        if (cond != HEADLINE[vehicle] and not held_out) or is_full_physics(cond):
             continue
         b, t = est[cond]["calibrated baseline"], est[cond]["best-tuned baseline"]
         tag = " (held out)" if held_out else " (headline)"
@@ -471,6 +502,97 @@ def target_lines(vehicle: str, rows: list[Row], est: dict) -> list[str]:
     return lines + [""]
 
 
+SAFE_HEADLINE_RATIO = 0.7  # issue 18: the headline h-RMS IQM of the safe residual <= 0.7 x the better baseline's
+
+
+def safe_rows(rows: list[Row]) -> list[str]:
+    """The learned residual rows flown inside a safety layer."""
+    return [r.name for r in rows if r.kind == "learned" and r.env_kwargs.get("safety")]
+
+
+def safety_target_lines(vehicle: str, rows: list[Row], est: dict) -> tuple[list[str], list[str]]:
+    """Issue 18's promise, checked from the numbers on every condition (held-out and full-physics
+    ones included): the best safe residual row (highest success, then lowest h-RMS IQM) against
+    the better of the two baselines, success (the row's 95 % interval reaches the baseline's rate
+    or above) and h-RMS (headline: IQM <= 0.7 x the lower baseline IQM with the intervals apart;
+    elsewhere: no worse, the row's interval reaching the lower baseline IQM or below). Returns the
+    table and the unmet targets (one phrase each, with by how much)."""
+    safe = safe_rows(rows)
+    if not safe or not set(BASELINE_ROWS) <= {r.name for r in rows}:
+        return [], []
+    lines = ["Safety targets (issue 18, computed by this command from the tables below): the best safe residual row "
+             "against the better of the two baselines on every condition.", "",
+             "| condition | best safe row | success: better baseline / row [95 % interval] | success no lower | "
+             "h-RMS IQM: better baseline -> row [95 % interval] | ratio | h-RMS target | h-RMS met |",
+             "|---|---|---|---|---|---|---|---|"]
+    unmet = []
+    for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
+        e = est[cond]
+        name = max(safe, key=lambda n: (e[n]["success"][0], -e[n]["h_rms"][0]))
+        r = e[name]
+        b_succ = max(e[b]["success"][0] for b in BASELINE_ROWS)
+        b_name = min(BASELINE_ROWS, key=lambda b: e[b]["h_rms"][0])
+        b_h = e[b_name]["h_rms"]
+        succ_ok = r["success"][2] >= b_succ - 1e-12
+        ratio = r["h_rms"][0] / b_h[0]
+        if cond == HEADLINE[vehicle]:
+            want = f"<= {SAFE_HEADLINE_RATIO} x, intervals apart"
+            h_ok = ratio <= SAFE_HEADLINE_RATIO and r["h_rms"][2] < b_h[1]
+        else:
+            want = "no worse"
+            h_ok = r["h_rms"][1] <= b_h[0]
+        tag = " (held out)" if held_out else (" (headline)" if cond == HEADLINE[vehicle] else "")
+        if not succ_ok:
+            unmet.append(f"{vehicle}, {cond}: success {100 * r['success'][0]:.0f} % [{100 * r['success'][1]:.0f}, "
+                         f"{100 * r['success'][2]:.0f}] against {100 * b_succ:.0f} % "
+                         f"({100 * (b_succ - r['success'][2]):.0f} points short at the interval's top)")
+        if not h_ok:
+            unmet.append(f"{vehicle}, {cond}: h-RMS {r['h_rms'][0]:.3f} m = {ratio:.2f} x the {b_name}'s "
+                         f"{b_h[0]:.3f} m (target {want})")
+        lines.append(f"| {cond}{tag} | {name} | {100 * b_succ:.0f} % / {100 * r['success'][0]:.0f} % "
+                     f"[{100 * r['success'][1]:.0f}, {100 * r['success'][2]:.0f}] | {'met' if succ_ok else '**not met**'} "
+                     f"| {b_h[0]:.3f} ({b_name}) -> {r['h_rms'][0]:.3f} [{r['h_rms'][1]:.3f}, {r['h_rms'][2]:.3f}] m | "
+                     f"{ratio:.2f} | {want} | {'met' if h_ok else '**not met**'} |")
+    n_met = len(CONDITIONS[vehicle]) * 2 - len(unmet)
+    lines += ["", f"{n_met} of {2 * len(CONDITIONS[vehicle])} safety targets met"
+              + (": not met: " + "; ".join(unmet) + "." if unmet else "."), ""]
+    return lines, unmet
+
+
+POLICY_TRAIN_BUDGET_S = 15 * 60  # issue 18: one policy trains in <= 15 min on 2 cores
+REPRODUCE_BUDGET_S = 3 * 3600  # issue 18: bash train/reproduce.sh stays <= 3 h
+PARALLEL_TRIALS = 2  # train.sweep on this machine: one trial per core
+
+
+def training_time_lines(all_rows: list[Row], multiagent_walls: list[float], compare_s: float) -> list[str]:
+    """Issue 18's time targets from the recorded wall-clocks (each run's ``metadata.json``): the safe
+    rows' mean per policy, and ``bash train/reproduce.sh`` estimated as every run's training wall-clock
+    (rows that share runs counted once) over two trials at a time, plus the tuning and this command."""
+    seen, walls, tuning = set(), [], 0.0
+    for row in all_rows:
+        if row.kind == "tuned":
+            tuning += sum(row.train_wall)
+        for run, w in zip(row.runs, row.train_wall):
+            if run not in seen:
+                seen.add(run)
+                walls.append(w)
+    walls += list(multiagent_walls)
+    total = float(np.nansum(walls)) / PARALLEL_TRIALS + tuning + compare_s
+    lines = ["## Training time (issue 18's targets)", "",
+             "| target | measured | met |", "|---|---|---|"]
+    for row in all_rows:
+        if row.name == SAFE_ROW and row.train_wall:
+            w = float(np.nanmean(row.train_wall))
+            lines.append(f"| one safe residual policy ({row.config}) trains in <= {POLICY_TRAIN_BUDGET_S / 60:.0f} min "
+                         f"on 2 cores | {w:.0f} s per policy (mean over {len(row.train_wall)} seeds, two runs at a time) "
+                         f"| {'met' if w <= POLICY_TRAIN_BUDGET_S else '**not met**'} |")
+    lines += [f"| `bash train/reproduce.sh` <= {REPRODUCE_BUDGET_S / 3600:.0f} h | {total / 3600:.2f} h estimated: "
+              f"{len(walls)} runs, {np.nansum(walls):.0f} s of recorded training wall-clock over {PARALLEL_TRIALS} "
+              f"trials at a time, {tuning:.0f} s of baseline tuning, {compare_s:.0f} s for this command | "
+              f"{'met' if total <= REPRODUCE_BUDGET_S else '**not met**'} |", ""]
+    return lines
+
+
 def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out: Path, csv_rows: list) -> str:
     lines = [f"## {vehicle.capitalize()} (`{ENV_IDS[vehicle]}`)", ""]
     lines += ["| row | seeds | training env-steps / seed | training wall-clock / seed | note |", "|---|---|---|---|---|"]
@@ -483,6 +605,7 @@ def vehicle_section(vehicle: str, rows: list[Row], results: dict, reps: int, out
     # every row's IQM and interval per condition, once (the targets and the tables read them)
     est = {cond: {row.name: intervals(results[cond][row.name], reps) for row in rows} for cond in CONDITIONS[vehicle]}
     lines += target_lines(vehicle, rows, est)
+    lines += safety_target_lines(vehicle, rows, est)[0]
     base = "calibrated baseline"
     header = ("| condition | row | " + " | ".join(COLUMN_TITLES[c] for c in COLUMNS)
               + " | P(h-RMS < calibrated) |")
@@ -612,7 +735,7 @@ def _quick_train(tmp: Path, vehicles: list[str], seeds: int) -> Path:
     tiny = ["total_timesteps=256", "num_envs=4", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
             "sac.learning_starts=64", "sac.buffer_size=1000", "sac.batch_size=32", "sac.gradient_steps=1",
             "progress_bar=false", "env_kwargs.episode_length=1.0", "checkpoint_every=100000"]
-    configs = [config for v in vehicles for _, kind, config in _row_specs(v) if kind == "learned"]
+    configs = list(dict.fromkeys(config for v in vehicles for _, kind, config, _ in _row_specs(v) if kind == "learned"))
     configs.append("multiagent_residual_ppo")
     for name in configs:
         for s in range(seeds):
@@ -654,11 +777,13 @@ def main(argv: list[str] | None = None) -> Path:
             else:
                 models = Path(args.models)
                 out = Path(args.out) if args.out else REPO / "train" / "reports"
-            sections, csv_rows = [], []
+            sections, csv_rows, all_rows = [], [], []
             out.mkdir(parents=True, exist_ok=True)
+            t_start = time.time()
             for v in args.vehicles:
                 t0 = time.time()
                 rows = build_rows(v, models, args.seeds, args.headline_seeds)
+                all_rows += rows
                 results = evaluate(v, rows, args.episodes, overrides)
                 print(f"{v}: evaluated {len(rows)} rows x {len(CONDITIONS[v])} conditions in {time.time() - t0:.0f} s")
                 sections.append(vehicle_section(v, rows, results, args.reps, out, csv_rows))
@@ -666,6 +791,8 @@ def main(argv: list[str] | None = None) -> Path:
             sections.append(multiagent_section(ma))
             tr = evaluate_transfer(models, args.headline_seeds, args.multiagent_episodes, overrides, args.reps)
             sections.append(transfer_section(tr))
+            ma_walls = [r["train_wall"] for r in ma["learned"]] if ma else []
+            sections.append("\n".join(training_time_lines(all_rows, ma_walls, time.time() - t_start)))
         except ValueError as err:
             ap.exit(2, f"error: {err}\n")
         with open(out / "results.csv", "w", newline="") as fh:

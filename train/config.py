@@ -84,6 +84,13 @@ class TrainConfig:
     env_kwargs: dict = field(default_factory=lambda: {"task": "track", "trajectory": "random",
                                                       "action_type": "residual", "domain_randomization": True})
     """arguments of the env (validated by the env; see its docstring)"""
+    baseline_gains: str = ""
+    """a tuned baseline (a ``python -m train.tune_baseline`` directory or its gains.json, relative to the
+    repository root) whose gains the residual's built-in baseline runs with (the env's baseline_gains);
+    "": the paper-calibrated gains"""
+    env_groups: list = field(default_factory=list)
+    """env-argument tables laid over env_kwargs, one per group of the num_envs worlds (split evenly, in
+    order): one training batch over several conditions, e.g. [{physics = "report"}, {physics = "full"}]"""
     seed: int = 0
     """training seed: torch / numpy / SB3 and the env (world i of the training env: 10007 seed + i)"""
     total_timesteps: int = 2_000_000
@@ -219,6 +226,17 @@ def validate(cfg: TrainConfig) -> None:
     for key in ("total_timesteps", "num_envs", "torch_threads", "numba_threads", "frame_stack", "checkpoint_every"):
         if getattr(cfg, key) < 1:
             raise ValueError(f"config key {key!r} must be at least 1, got {getattr(cfg, key)!r}")
+    if cfg.baseline_gains and "baseline_gains" in cfg.env_kwargs:
+        raise ValueError("give the residual's baseline gains once: baseline_gains (a tuned-baseline path) or "
+                         "env_kwargs.baseline_gains, not both")
+    if cfg.env_groups:
+        if cfg.multiagent:
+            raise ValueError("env_groups: the multi-agent training env is one batch of arenas (no groups)")
+        if not all(isinstance(g, dict) and g for g in cfg.env_groups):
+            raise ValueError(f"env_groups must be a list of non-empty env-argument tables, got {cfg.env_groups!r}")
+        if len(cfg.env_groups) > cfg.num_envs:
+            raise ValueError(f"env_groups: {len(cfg.env_groups)} groups need at least as many worlds, "
+                             f"num_envs={cfg.num_envs}")
     if not all(isinstance(n, int) and n > 0 for n in cfg.net_arch):
         raise ValueError(f"net_arch must be a list of positive layer sizes, got {cfg.net_arch!r}")
 

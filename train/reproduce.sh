@@ -13,4 +13,7 @@ python -m train.sweep --configs train/configs/bicopter_residual_acceleration_ppo
 python -m train.sweep --configs train/configs/quadcopter_residual_acceleration_ppo.toml --seeds 0-4 --set progress_bar=false
 [ -f train/models/bicopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/bicopter_residual_ppo.toml
 [ -f train/models/quadcopter_tuned_baseline/gains.json ] || python -m train.tune_baseline --config train/configs/quadcopter_residual_ppo.toml
+# the safe residual rows run on the tuned baselines' gains (baseline_gains in their configs): after the tuning
+python -m train.sweep --configs train/configs/bicopter_safe_residual_ppo.toml --seeds 0-9 --set progress_bar=false
+python -m train.sweep --configs train/configs/quadcopter_safe_residual_ppo.toml --seeds 0-4 --set progress_bar=false
 python -m train.compare

@@ -170,7 +170,9 @@ class BicopterEnv(SplitFlyerEnv):
     |                     |                  | conditions: ``physics="report", disturbance="lab"``           |
     | safety              | None             | "geofence": residual_acceleration's safety layer, an arena    |
     |                     |                  | barrier on what the residual adds, the identity where no wall |
-    |                     |                  | is near (``splitflyer_env.task.safety``)                      |
+    |                     |                  | is near; "envelope": the geofence after a tracking tube that  |
+    |                     |                  | hands the residual's authority back to the baseline off the   |
+    |                     |                  | reference (``splitflyer_env.task.safety``)                    |
 
     Unknown arguments raise ``ValueError`` (also a ``TypeError``) listing the valid ones. Every
     argument is validated by one table (``splitflyer_env.envs.config.ARGS``: type, range, shape,

@@ -39,7 +39,7 @@ from ..task import episode
 from ..task._rng import PerWorldNormal
 from ..task.observation import ObsLayout
 from ..task.options import parse_reset_options
-from ..task.safety import apply_geofence
+from ..task.safety import apply_safety
 from ..task.terms import TC_SIZE, task_constants
 from ..task.weather import Weather
 from ..trajectories import make_trajectory
@@ -459,8 +459,9 @@ class FlightTaskCore:
             # the baseline's ground tick on the last sense's measurement, its reference acceleration
             # a_d plus the residual: the command the rig flies (the quadcopter's on-board attitude
             # loop gets du = self.u, which stays zero: nothing writes it in this mode)
-            if self.cfg.safety == "geofence":  # the arena's barrier on what the residual adds (task.safety)
-                apply_geofence(self.accel, self._held.position, self._held.velocity, self.cfg.arena)
+            if self.cfg.safety is not None:  # the arena's barrier (and the tube) on what the residual adds (task.safety)
+                apply_safety(self.cfg.safety, self.accel, self._held.position, self._held.velocity, self.ref,
+                             self.cfg.arena)
             r = self._ref_cmd
             r[:] = self.ref
             r[:, 6:9] += self.accel

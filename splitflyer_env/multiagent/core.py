@@ -35,7 +35,7 @@ from ..task.episode import PLATFORM_SPIN
 from ..task.observation import MULTIAGENT_EXTRAS, SPLIT_REQUEST_EXTRA, ObsLayout
 from ..task.options import RESET_ARGS, START_TILT, check_in_arena, check_max_tilt, check_start_pose, parse_reset_options
 from ..task.options import RESET_OPTIONS as TASK_RESET_OPTIONS
-from ..task.safety import apply_geofence
+from ..task.safety import apply_safety
 from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
@@ -597,8 +597,8 @@ class MultiAgentTaskCore:
             # residual type's tick in sense), its reference acceleration a_d plus the agent's residual
             a = np.clip(actions[:, :, :3], -1.0, 1.0)
             np.multiply(np.where(live[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
-            if cfg.safety == "geofence":  # the arena's barrier on what the residual adds (splitflyer_env.task.safety)
-                apply_geofence(self._accel, self._held.position, self._held.velocity, cfg.arena)
+            if cfg.safety is not None:  # the arena's barrier (and the tube) on what the residual adds (task.safety)
+                apply_safety(cfg.safety, self._accel, self._held.position, self._held.velocity, self._ref_now, cfg.arena)
             r = self._ref_cmd
             r[:] = self._ref_now
             r[:, :, 6:9] += self._accel

@@ -40,6 +40,8 @@ RESET_WHEN = ("all_done", "any_done")
 class SplitFlyerMultiAgentVectorEnv:
     """W arenas of the multi-agent SplitFlyer env stepped together (see the module docstring)."""
 
+    render_mode = None  # the batched arenas do not render (one arena's PettingZoo env does)
+
     def __init__(self, num_envs: int = 1, reset_when: str = "all_done", **kwargs):
         check_known("keyword arguments", kwargs, [a for a in config_arg_names() if a != "render_mode"])
         MA_ARGS["num_envs"].parse(num_envs)

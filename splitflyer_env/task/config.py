@@ -263,7 +263,7 @@ ARGS = table(
                "beyond it only saturates) or of g (residual_acceleration: 2 g is past every saturation of the position loop)"),
     Arg("render_size", "vector", shape=(2,), lo=16, hi=4096, integral=True, reason="(width, height) pixels"),
     Arg("render_mode", "choice", choices=("human", "rgb_array"), none=True),
-    Arg("safety", "choice", choices=("geofence",), none=True),
+    Arg("safety", "choice", choices=("geofence", "envelope"), none=True),
     Arg("num_envs", "integer", lo=1, hi=MAX_NUM_ENVS, reason="worlds of the batch"),
 )
 
