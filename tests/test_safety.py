@@ -13,8 +13,18 @@ import pytest
 
 import splitflyer_env  # noqa: F401
 from splitflyer_env import splitflyer_v0
-from splitflyer_env.task.safety import (GEOFENCE_MARGIN, GEOFENCE_RATE, TUBE, TUBE_LOOKAHEAD, apply_geofence,
-                                        apply_safety, envelope, geofence, geofence_bounds, tube_gate)
+from splitflyer_env.task.safety import (
+    GEOFENCE_MARGIN,
+    GEOFENCE_RATE,
+    TUBE,
+    TUBE_LOOKAHEAD,
+    apply_geofence,
+    apply_safety,
+    envelope,
+    geofence,
+    geofence_bounds,
+    tube_gate,
+)
 
 BI = "SplitFlyer/Bicopter-v0"
 ARENA = (1.5, 1.5, 2.5)
