@@ -27,6 +27,8 @@ CASES = (
      {"action_type": "residual_acceleration"}, None),
     ("env  Bicopter-v0 residual_acceleration safety=geofence make() env-steps/s", "SplitFlyer/Bicopter-v0",
      {"action_type": "residual_acceleration", "safety": "geofence"}, None),
+    ("env  Bicopter-v0 residual_acceleration safety=envelope make() env-steps/s", "SplitFlyer/Bicopter-v0",
+     {"action_type": "residual_acceleration", "safety": "envelope"}, None),
     ("vec  Bicopter-v0 motor N=1024  make_vec()  env-steps/s", "SplitFlyer/Bicopter-v0", {"action_type": "motor"}, 1024),
     ("vec  Bicopter-v0 thrust_torque N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0", {}, 1024),
     ("vec  Bicopter-v0 residual N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0", {"action_type": "residual"}, 1024),
@@ -39,6 +41,8 @@ CASES = (
      {"action_type": "residual_acceleration"}, 1024),
     ("vec  Bicopter-v0 residual_acceleration safety=geofence N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0",
      {"action_type": "residual_acceleration", "safety": "geofence"}, 1024),
+    ("vec  Bicopter-v0 residual_acceleration safety=envelope N=1024 make_vec() env-steps/s", "SplitFlyer/Bicopter-v0",
+     {"action_type": "residual_acceleration", "safety": "envelope"}, 1024),
 )
 # python -m splitflyer_env.bench --quick: one single env and a small batch (parallel kernels from 16 worlds)
 QUICK_CASES = (

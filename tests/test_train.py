@@ -342,6 +342,42 @@ def test_compare_quick_writes_a_report_with_every_column(tmp_path):
         assert (tmp_path / f).stat().st_size > 0, f
 
 
+def test_safety_targets_follow_their_rule():
+    """Issue 18's targets from given numbers: success met when the safe row's interval reaches the higher
+    baseline rate; h-RMS on the headline met at <= 0.7 x the lower baseline IQM with the intervals apart,
+    elsewhere when the row's interval reaches the lower baseline IQM; one safe row for every condition."""
+    from train import compare as M
+
+    conds = list(M.CONDITIONS["bicopter"])
+    head = M.HEADLINE["bicopter"]
+    rows = [M.Row("calibrated baseline", "baseline"), M.Row("best-tuned baseline", "tuned"),
+            M.Row(M.SAFE_ROW, "learned", env_kwargs={"safety": "envelope"}),
+            M.Row(M.SAFE_OFF_ROW, "learned", env_kwargs={"safety": None})]
+
+    def est(safe_succ, safe_h, head_h):
+        out = {}
+        for c in conds:
+            h = head_h if c == head else safe_h
+            out[c] = {"calibrated baseline": {"success": (0.9, 0.9, 0.9), "h_rms": (0.3, 0.3, 0.3)},
+                      "best-tuned baseline": {"success": (1.0, 1.0, 1.0), "h_rms": (0.2, 0.2, 0.2)},
+                      M.SAFE_ROW: {"success": safe_succ, "h_rms": h},
+                      M.SAFE_OFF_ROW: {"success": (1.0, 1.0, 1.0), "h_rms": (0.01, 0.01, 0.01)}}  # not a safe row
+        return out
+
+    lines, unmet = M.safety_target_lines("bicopter", rows, est((0.99, 0.97, 1.0), (0.21, 0.19, 0.23), (0.1, 0.09, 0.11)))
+    assert unmet == [] and f"{2 * len(conds)} of {2 * len(conds)} safety targets met." in "\n".join(lines)
+    assert all(M.SAFE_OFF_ROW not in ln for ln in lines)
+    # the success interval below the tuned baseline's 100 %: every condition unmet, by how much
+    _, unmet = M.safety_target_lines("bicopter", rows, est((0.95, 0.92, 0.98), (0.21, 0.19, 0.23), (0.1, 0.09, 0.11)))
+    assert len(unmet) == len(conds) and all("2 points short" in u for u in unmet)
+    # the headline at 0.75 x (not <= 0.7 x), and elsewhere an interval entirely above the tuned IQM
+    _, unmet = M.safety_target_lines("bicopter", rows, est((1.0, 1.0, 1.0), (0.25, 0.21, 0.3), (0.15, 0.14, 0.16)))
+    assert len(unmet) == len(conds) and any(head in u and "0.75 x" in u for u in unmet)
+    # the headline at 0.6 x but intervals touching the baseline's: not apart, unmet
+    _, unmet = M.safety_target_lines("bicopter", rows, est((1.0, 1.0, 1.0), (0.2, 0.18, 0.22), (0.12, 0.08, 0.2)))
+    assert len(unmet) == 1 and head in unmet[0]
+
+
 @pytest.mark.slow
 def test_sweep_runs_two_tiny_trials_on_local_ray(tmp_path):
     pytest.importorskip("ray.tune", reason="the `sweep` extra is not installed")

@@ -129,21 +129,24 @@ class Row:
 # the two residual interfaces (the env's action types): on the position loop's acceleration (the
 # paper's attitude law stays in the loop) and on its (thrust, torque) command
 RESIDUAL_ROWS = ("residual PPO (acceleration)", "residual PPO (torque)")
-# issue 18: the acceleration residual on the tuned baseline, inside the safety layer, trained over the
-# deployment distribution; and the same policies flown with the safety layer off
-SAFE_ROW = "safe residual PPO (on tuned)"
+# issue 18: the acceleration residual on the tuned baseline, trained over the deployment distribution
+# inside the geofence, flown inside the whole safety envelope (tube + geofence), as trained (geofence
+# only) and with the safety layer off: the same policies, three rows
+SAFE_ROW = "safe residual PPO (on tuned, envelope)"
+SAFE_GEOFENCE_ROW = "safe residual PPO, geofence only"
 SAFE_OFF_ROW = "safe residual PPO, safety layer off"
 BASELINE_ROWS = ("calibrated baseline", "best-tuned baseline")
-HEADLINE_SEED_ROWS = (*RESIDUAL_ROWS, SAFE_ROW, SAFE_OFF_ROW)  # bicopter: --headline-seeds training seeds
+HEADLINE_SEED_ROWS = (*RESIDUAL_ROWS, SAFE_ROW, SAFE_GEOFENCE_ROW, SAFE_OFF_ROW)  # bicopter: --headline-seeds seeds
 ROW_COLORS = {"residual PPO (acceleration)": "tab:blue", "residual PPO (torque)": "tab:purple",
               "residual SAC (torque)": "tab:orange", "from scratch (PPO)": "tab:green", SAFE_ROW: "tab:red",
-              SAFE_OFF_ROW: "tab:pink"}
+              SAFE_GEOFENCE_ROW: "tab:brown", SAFE_OFF_ROW: "tab:pink"}
 
 
 def _row_specs(vehicle: str) -> list[tuple[str, str, str, dict]]:
     """(row, kind, config, env arguments over the trained interface) of ``vehicle``'s table."""
     return [("calibrated baseline", "baseline", "", {}), ("best-tuned baseline", "tuned", f"{vehicle}_tuned_baseline", {}),
-            (SAFE_ROW, "learned", f"{vehicle}_safe_residual_ppo", {}),
+            (SAFE_ROW, "learned", f"{vehicle}_safe_residual_ppo", {"safety": "envelope"}),
+            (SAFE_GEOFENCE_ROW, "learned", f"{vehicle}_safe_residual_ppo", {}),
             (SAFE_OFF_ROW, "learned", f"{vehicle}_safe_residual_ppo", {"safety": None}),
             ("residual PPO (acceleration)", "learned", f"{vehicle}_residual_acceleration_ppo", {}),
             ("residual PPO (torque)", "learned", f"{vehicle}_residual_ppo", {}),
@@ -410,9 +413,11 @@ def learning_curves_figure(vehicle: str, rows: list[Row], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
+    drawn = set()
     for row in rows:
-        if row.override:  # the same runs as another row's
+        if row.config in drawn:  # the same runs as another row's (the safe rows)
             continue
+        drawn.add(row.config)
         for k, run in enumerate(row.runs):
             c = _read_curves(run)
             lab = row.name if k == 0 else None
@@ -512,23 +517,30 @@ def safe_rows(rows: list[Row]) -> list[str]:
 
 def safety_target_lines(vehicle: str, rows: list[Row], est: dict) -> tuple[list[str], list[str]]:
     """Issue 18's promise, checked from the numbers on every condition (held-out and full-physics
-    ones included): the best safe residual row (highest success, then lowest h-RMS IQM) against
-    the better of the two baselines, success (the row's 95 % interval reaches the baseline's rate
-    or above) and h-RMS (headline: IQM <= 0.7 x the lower baseline IQM with the intervals apart;
-    elsewhere: no worse, the row's interval reaching the lower baseline IQM or below). Returns the
-    table and the unmet targets (one phrase each, with by how much)."""
+    ones included): the best safe residual row (one for all conditions: the highest mean success,
+    then the lowest mean h-RMS IQM) against the better of the two baselines, success (the row's
+    95 % interval reaches the higher baseline rate or above) and h-RMS (headline: IQM <= 0.7 x the
+    lower baseline IQM with the intervals apart; elsewhere: no worse, the row's interval reaching
+    the lower baseline IQM or below). Returns the table and the unmet targets (one phrase each,
+    with by how much)."""
     safe = safe_rows(rows)
     if not safe or not set(BASELINE_ROWS) <= {r.name for r in rows}:
         return [], []
+    conds = CONDITIONS[vehicle]
+    # one row for every condition: the safe row with the highest mean success, then the lowest mean h-RMS
+    name = max(safe, key=lambda n: (np.mean([est[c][n]["success"][0] for c in conds]),
+                                    -np.mean([est[c][n]["h_rms"][0] for c in conds])))
     lines = ["Safety targets (issue 18, computed by this command from the tables below): the best safe residual row "
-             "against the better of the two baselines on every condition.", "",
-             "| condition | best safe row | success: better baseline / row [95 % interval] | success no lower | "
+             f"({name}: of the rows flown inside a safety layer, the highest mean success over the conditions) against "
+             "the better of the two baselines on every condition (success: the higher rate, the row's 95 % interval "
+             "reaching it or above; h-RMS: the lower IQM; headline: <= 0.7 x with the intervals apart, elsewhere no "
+             "worse: the row's interval reaching it or below).", "",
+             "| condition | safe row | success: better baseline / row [95 % interval] | success no lower | "
              "h-RMS IQM: better baseline -> row [95 % interval] | ratio | h-RMS target | h-RMS met |",
              "|---|---|---|---|---|---|---|---|"]
     unmet = []
-    for cond, (_, held_out, _) in CONDITIONS[vehicle].items():
+    for cond, (_, held_out, _) in conds.items():
         e = est[cond]
-        name = max(safe, key=lambda n: (e[n]["success"][0], -e[n]["h_rms"][0]))
         r = e[name]
         b_succ = max(e[b]["success"][0] for b in BASELINE_ROWS)
         b_name = min(BASELINE_ROWS, key=lambda b: e[b]["h_rms"][0])
@@ -720,6 +732,23 @@ def write_report(out: Path, sections: list[str], args_line: str, spec: dict, qui
         "pilots of 3-5 M env-steps (residual_scale 0.5 / 1.0 / 2.0, hover-only / mixed starts, frame stack 1 / 4) "
         "evaluated on every condition here, held-out ones included (so those are not strictly unseen by this "
         "choice either; none was trained on). Every other row is its first sweep.", "",
+        "The safe residual rows (issue 18: a residual never less safe than the baseline it corrects) are one sweep of "
+        "`{bicopter,quadcopter}_safe_residual_ppo`: the acceleration residual on the best-tuned baseline's gains "
+        "(`baseline_gains`), trained inside the arena geofence (`safety=\"geofence\"`) over what the report does "
+        "not hold out (every start kind: hover, launch platform, hand throw; random references and the paper's "
+        "phased flight; both physics models, `physics=\"report\"` and `\"full\"`, in one batch: `env_groups`), "
+        "and flown three ways: inside the whole envelope (`safety=\"envelope\"`: the tracking tube of "
+        "`splitflyer_env.task.safety`, then the geofence), as trained (geofence only) and with the safety layer off. "
+        "The recipe came from single-seed bicopter pilots of 3 M env-steps judged on the conditions the report does "
+        "not hold out (the held-out numbers of the first pilot were printed before that rule was fixed, and played "
+        "no part after it): hover / launch / hand-throw starts on random references under both physics models ended "
+        "40-65 % of the paper circle's flights in the take-off from the spinning platform (out of the arena within "
+        "1.5 s: the phased flight's slow climb was never trained); adding the phased flight as a group cut that to "
+        "10-20 % (residual_scale 0.5 and 1.0); a first tracking tube flown on that policy kept every episode of those "
+        "conditions; trained inside the tube (its final form), the policy leaned on it (0-10 % success without it) "
+        "and tracked no better than the tuned baseline, so the tube is a deployment filter only. The tube's own "
+        "constants were chosen on a constant 1 g push at every wall (tests/test_safety.py), not on this report. "
+        "No smoothness term or curriculum was tried.", "",
     ]
     path = out / "README.md"
     path.write_text("\n".join(head + sections) + "\n")
