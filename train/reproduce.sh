@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Retrain every run behind train/reports/README.md and regenerate the report (about 90 min on 2 cores,
+# Retrain every run behind train/reports/README.md and regenerate the report (about 3 h on 2 cores with the comparison,
 # two trials at a time; see the README, Training). Run from the repository root with the [train,sweep]
 # extras installed. Existing finished runs in train/models/ are skipped by the sweep: move them away
 # to retrain from scratch.
