@@ -157,23 +157,6 @@ def make_sb3_vec_env(env_id: str = "SplitFlyer/Bicopter-v0", num_envs: int = 8, 
     first ``num_envs % len(groups)`` groups get one more), into a :class:`ConcatSB3VecEnv`. E.g.
     ``groups=[{"physics": "report"}, {"physics": "full"}]`` trains on both physics models at once.
     """
-    if groups is not None:
-        if isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups) or not groups:
-            raise ValueError(f"groups must be a non-empty list of env-argument dicts, got {groups!r}")
-        from .envs.config import ARGS as _ARGS
-        from .envs.config import check_seed as _check_seed
-
-        _ARGS["num_envs"].parse(num_envs)
-        _check_seed(seed)
-        if num_envs < len(groups):
-            raise ValueError(f"num_envs={num_envs} is fewer than the {len(groups)} groups: each group needs a world")
-        q, r = divmod(int(num_envs), len(groups))
-        sizes = [q + (k < r) for k in range(len(groups))]
-        parts = [make_sb3_vec_env(env_id, n, None, **{**kwargs, **g}) for n, g in zip(sizes, groups)]
-        out = ConcatSB3VecEnv(parts)
-        if seed is not None:
-            out.seed(seed)
-        return out
     from . import register_envs
     from ._args import Arg
     from .envs.config import ARGS, check_seed
@@ -187,10 +170,19 @@ def make_sb3_vec_env(env_id: str = "SplitFlyer/Bicopter-v0", num_envs: int = 8, 
     if "autoreset_mode" in kwargs or "vectorization_mode" in kwargs:
         raise ValueError("make_sb3_vec_env sets autoreset_mode=SAME_STEP and vectorization_mode='vector_entry_point' "
                          "itself (SB3's protocol); do not pass them")
-    register_envs()
-    venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
-                        autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
-    out = SplitFlyerSB3VecEnv(venv.unwrapped)
+    if groups is not None:
+        if isinstance(groups, dict) or not all(isinstance(g, dict) for g in groups) or not groups:
+            raise ValueError(f"groups must be a non-empty list of env-argument dicts, got {groups!r}")
+        if num_envs < len(groups):
+            raise ValueError(f"num_envs={num_envs} is fewer than the {len(groups)} groups: each group needs a world")
+        q, r = divmod(int(num_envs), len(groups))
+        sizes = [q + (k < r) for k in range(len(groups))]
+        out = ConcatSB3VecEnv([make_sb3_vec_env(env_id, n, None, **{**kwargs, **g}) for n, g in zip(sizes, groups)])
+    else:
+        register_envs()
+        venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        out = SplitFlyerSB3VecEnv(venv.unwrapped)
     if seed is not None:
         out.seed(seed)
     return out

@@ -88,10 +88,15 @@ CONDITIONS = {
 # every condition again under physics="full" (PhysicsModel.full(): rotor inertia, rotor-speed drag,
 # asymmetric motor lag, classical ground effect, ...): a model the "report"-trained rows never met
 FULL_PHYSICS = " [physics=full]"
-for _conds in CONDITIONS.values():
-    for _name, (_kw, _held, _what) in list(_conds.items()):
-        _conds[_name + FULL_PHYSICS] = ({**_kw, "physics": "full"}, _held,
-                                        _what + "; flown with `physics=\"full\"` (every effect of the simulator on)")
+
+
+def _with_full_physics(conds: dict) -> dict:
+    return {**conds, **{name + FULL_PHYSICS: ({**kw, "physics": "full"}, held,
+                                              what + "; flown with `physics=\"full\"` (every effect of the simulator on)")
+                        for name, (kw, held, what) in conds.items()}}
+
+
+CONDITIONS = {vehicle: _with_full_physics(conds) for vehicle, conds in CONDITIONS.items()}
 
 
 def is_full_physics(cond: str) -> bool:
@@ -120,7 +125,6 @@ class Row:
     policies: list = field(default_factory=list)
     runs: list = field(default_factory=list)
     env_kwargs: dict = field(default_factory=dict)
-    override: dict = field(default_factory=dict)  # env arguments laid over the trained interface (e.g. safety off)
     train_steps: list = field(default_factory=list)
     train_wall: list = field(default_factory=list)
     note: str = ""
@@ -171,8 +175,9 @@ def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> l
     from .tune_baseline import load_gains
 
     rows = []
+    loaded: dict[Path, TrainedPolicy] = {}  # rows flying the same runs (the safe rows) share them
     for name, kind, config, override in _row_specs(vehicle):
-        row = Row(name, kind, config, env_kwargs={"action_type": "residual"}, override=override)
+        row = Row(name, kind, config, env_kwargs={"action_type": "residual"})
         if kind == "baseline":
             row.policies = [None]
             row.note = "residual action 0: the built-in controller with the paper-calibrated gains"
@@ -186,7 +191,9 @@ def build_rows(vehicle: str, models: Path, seeds: int, headline_seeds: int) -> l
         else:
             n = headline_seeds if (name in HEADLINE_SEED_ROWS and vehicle == HEADLINE_VEHICLE) else seeds
             for d in _seed_dirs(models, config, n):
-                pol = TrainedPolicy(d)
+                if d not in loaded:
+                    loaded[d] = TrainedPolicy(d)
+                pol = loaded[d]
                 row.policies.append(pol)
                 row.runs.append(d)
                 row.train_steps.append(pol.metadata.get("num_timesteps", 0))

@@ -23,6 +23,7 @@ from ..limits import check_integrable, check_sensor_params
 from ..params import PhysicsModel, QuadParams, RateConfig
 from ..sensors import MAX_MOCAP_LATENCY, SensorParams
 from ..trajectories import ARENA_HALF_EXTENT, ARENA_HEIGHT, TRAJECTORY_NAMES
+from .safety import SAFETY_FILTERS
 
 VEHICLES = ("bicopter", "quadcopter")
 MODULES = ("cw", "ccw")
@@ -263,7 +264,7 @@ ARGS = table(
                "beyond it only saturates) or of g (residual_acceleration: 2 g is past every saturation of the position loop)"),
     Arg("render_size", "vector", shape=(2,), lo=16, hi=4096, integral=True, reason="(width, height) pixels"),
     Arg("render_mode", "choice", choices=("human", "rgb_array"), none=True),
-    Arg("safety", "choice", choices=("geofence", "envelope"), none=True),
+    Arg("safety", "choice", choices=SAFETY_FILTERS, none=True),
     Arg("num_envs", "integer", lo=1, hi=MAX_NUM_ENVS, reason="worlds of the batch"),
 )
 

@@ -32,7 +32,6 @@ throw, a take-off gone wrong, a gust) it is extrapolating, while a spinning bico
 attitude lag means a wall barrier alone acts too late once the vehicle is racing off (hence the
 velocity term: the gate closes on the way out, not at the edge). The gate is continuous, so the
 command does not jump.
-late once the vehicle is racing off. The gate is continuous, so the command does not jump.
 """
 
 from __future__ import annotations
@@ -116,9 +115,7 @@ def envelope(residual: np.ndarray, pos: np.ndarray, vel: np.ndarray, ref: np.nda
     """The residual (..., 3) through the tube (:func:`tube_gate`; unchanged where g = 1) and then the
     geofence (:func:`geofence`): ``safety="envelope"``'s filter, the numpy reference."""
     g = tube_gate(pos, vel, ref)
-    r = np.asarray(residual, dtype=float)
-    r = np.where((g < 1.0)[..., None], r * g[..., None], r)
-    return geofence(r, pos, vel, arena)
+    return geofence(np.asarray(residual, dtype=float) * g[..., None], pos, vel, arena)  # x 1.0 is exact
 
 
 @_jit
