@@ -64,6 +64,28 @@ The engine is :class:`~splitflyer_env.world.SplitFlyerWorld`.
   clutch has just brought near zero, so the latch is the better sensor) and the robot hovers at
   ``hover_position`` holding the heading it docked at. No second split follows.
 
+**Moving references** (any schedule but ``"ground"``). ``robot_path`` (``"hover"`` default,
+``"circle"``, ``"line"``, ``"figure8"``): the whole arena's references move along this path
+(:func:`splitflyer_env.trajectories.path_offsets`: it starts at rest at 0, its angular rate ramped
+in over 1 s to ``path_speed / path_radius``): the docked robot flies it, and after the split the
+modules spread, move and hold relative to it. ``module_path`` (``"midair"`` and ``"start_split"``
+only): each module flies the path around its own point once it has reached it (``"midair"``: 3 s
+after the split; ``"start_split"``: from the start), the CW module as drawn, the CCW module its
+mirror image in x (a circle: both outward, away from each other). ``path_radius`` (m, default 0.3)
+and ``path_speed`` (m/s, default 0.3) size both paths. **Goal layout**: ``goal_layout="beside"``
+(default: each module's own point beside its robot, -/+ separation / 2 in x); ``"swap"``: across
+the row, robot k's modules beside robot K-1-k's point, at height lanes hover_z + (k - (K-1)/2)
+``lane_spacing`` (default 0.15 m), so that crossing modules pass at different heights.
+
+## Benchmark tasks (``task=``)
+
+``parallel_env(task=name, **kwargs)`` (and the vector env) builds a named task of the multi-agent
+benchmark (:mod:`splitflyer_env.multiagent.tasks`; ``kwargs`` override the task's arguments);
+:func:`splitflyer_env.multiagent.tasks.evaluate_task` measures a policy on it: success rate,
+per-module h-RMS after the split, time to settle, minimum separation, collisions, failure reasons.
+
+{TASKS}
+
 ## Action Space
 
 Per agent ``Box(-1, 1, (act_dim,), float32)``, held one control period (10 ms); action 0 holds
@@ -172,6 +194,10 @@ asymmetric motor lag, the Cheeseman-Bennett ground effect and the launch release
 or a ``PhysicsModel``; anything else raises ``ValueError``), ``safety`` (default None; ``"geofence"`` with ``residual_acceleration``: each agent's residual
 filtered by the arena barrier of :mod:`splitflyer_env.task.safety`, ``"envelope"``: by its tracking
 tube and then the barrier, as in the single-agent envs),
+``robot_path``, ``module_path``, ``path_radius``, ``path_speed``, ``goal_layout``,
+``lane_spacing`` (above, moving references), ``baseline_gains`` (residual types: a ``BicopterGains``
+for the split modules' law, a ``QuadGains`` for the docked law, or a pair; default the calibrated
+gains), ``task`` (a benchmark task's arguments, above),
 ``disturbance`` (default None; "lab":
 the baseline report's calibrated air-flow force, as in the single-agent envs, one process per
 robot felt by its docked body and after the split by both modules), ``render_mode`` ("rgb_array" /
@@ -224,6 +250,9 @@ module it was trained on (the two modules are mirror images: see that module).
 ## Version History
 
 * v0: initial version (mid-air and ground splits, swarms, the residual baseline compiled).
+* v0, 2026-12-21 (later): moving references (``robot_path``, ``module_path``), ``goal_layout``,
+  ``baseline_gains``, the benchmark ``task`` argument; defaults unchanged (every stored reference
+  trajectory is bit for bit the same).
 * v0, 2026-12-21: one module task layer with the single-agent envs (:mod:`splitflyer_env.task`):
   the observation is reordered so that it starts with the ``Bicopter-v0`` observation (every old
   entry is still there, bit for bit: a permutation, the multi-agent entries now after the module
@@ -238,9 +267,10 @@ from pettingzoo.utils import parallel_to_aec, wrappers
 
 from .multiagent.baseline import BaselinePolicy
 from .multiagent.parallel import SplitFlyerParallelEnv
+from .multiagent.tasks import TASK_NAMES, TASKS, task_table
 from .task.terms import include_rewards_doc
 
-__doc__ = include_rewards_doc(__doc__)
+__doc__ = include_rewards_doc(__doc__).replace("{TASKS}", task_table())
 
 
 def parallel_env(**kwargs) -> SplitFlyerParallelEnv:
@@ -258,4 +288,4 @@ def env(**kwargs):
     return wrappers.OrderEnforcingWrapper(raw_env(**kwargs))
 
 
-__all__ = ["env", "parallel_env", "raw_env", "SplitFlyerParallelEnv", "BaselinePolicy"]
+__all__ = ["env", "parallel_env", "raw_env", "SplitFlyerParallelEnv", "BaselinePolicy", "TASKS", "TASK_NAMES"]

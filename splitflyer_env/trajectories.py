@@ -417,6 +417,37 @@ class RandomTrajectory(Trajectory):
         return p, v, a
 
 
+# --------------------------------------------------------------------------- relative paths
+PATH_SHAPES = ("hover", "circle", "line", "figure8")
+PATH_RAMP = 1.0  # s, smoothstep ramp of the path's angular speed from rest (our choice, as LOOP_RAMP: continuous v, a)
+
+
+def path_offsets(kind: str, radius: float, speed: float, t, mirror_x: bool = False) -> np.ndarray:
+    """(N, 9) offsets p, v, a (horizontal plane) of a path that starts at rest at 0 at ``t = 0``.
+
+    The multi-agent env's moving references (``robot_path``, ``module_path``): ``"circle"`` (radius
+    ``radius``, centred at (-radius, 0): c(theta) - c(0)), ``"line"`` (along x, amplitude ``radius``:
+    radius sin theta), ``"figure8"`` (the Gerono lemniscate (radius sin theta, radius sin 2 theta / 2)),
+    ``"hover"`` (zeros). The angle's rate rises to ``speed / radius`` rad/s over ``PATH_RAMP`` s (the
+    circle's speed is then ``speed`` m/s; the line's and the lemniscate's peak speed) and cruises.
+    ``mirror_x``: x negated (a mirror image, e.g. the CCW module's path). Times before 0 hold 0."""
+    if kind not in PATH_SHAPES:
+        raise ValueError(f"unknown path {kind!r}; choose one of {PATH_SHAPES}")
+    t = _as_times(t)
+    out = np.zeros((t.size, 9))
+    if kind == "hover":
+        return out
+    shape = {"circle": lambda: _Circle(radius), "line": lambda: _Figure8(radius, 0.0),
+             "figure8": lambda: _Figure8(radius, radius)}[kind]()
+    # no ramp down: the end is pushed past every episode
+    th, dth, ddth = _ramped_angle(np.maximum(t, 0.0), np.inf, PATH_RAMP, speed / radius)
+    c, v, a = _curve_state(shape, th, dth, ddth)
+    c = c - shape(np.zeros(1))[0]
+    sign = np.array([-1.0 if mirror_x else 1.0, 1.0])
+    out[:, 0:2], out[:, 3:5], out[:, 6:8] = c * sign, v * sign, a * sign
+    return out
+
+
 # --------------------------------------------------------------------------- registry
 TRAJECTORY_NAMES = (
     "hover",
@@ -456,6 +487,8 @@ __all__ = [
     "RandomTrajectory",
     "TRAJECTORY_NAMES",
     "make_trajectory",
+    "path_offsets",
+    "PATH_SHAPES",
     "ARENA_HALF_EXTENT",
     "ARENA_HEIGHT",
 ]

@@ -70,7 +70,8 @@ def make_env(cfg: TrainConfig, seed: int | None = None):
     if cfg.multiagent:
         from splitflyer_env.multiagent.vector import make_sb3_multiagent_vec_env
 
-        venv = make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, **env_kwargs(cfg))
+        venv = make_sb3_multiagent_vec_env(cfg.num_envs, seed=seed, central_state=cfg.central_critic,
+                                           **env_kwargs(cfg))
     else:
         from splitflyer_env.vec_sb3 import make_sb3_vec_env
 
@@ -116,7 +117,13 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
         p = cfg.ppo
         policy_kwargs = dict(net_arch=dict(pi=list(cfg.net_arch), vf=list(cfg.net_arch)), activation_fn=act,
                              log_std_init=cfg.log_std_init)
-        model = PPO("MlpPolicy", venv, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs,
+        policy = "MlpPolicy"
+        if cfg.central_critic:
+            from .mappo import CentralCriticPolicy
+
+            policy = CentralCriticPolicy
+            policy_kwargs["local_dim"] = _local_dim(venv)
+        model = PPO(policy, venv, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs,
                     gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef, vf_coef=p.vf_coef,
                     max_grad_norm=p.max_grad_norm, policy_kwargs=policy_kwargs, **common)
     else:
@@ -130,6 +137,13 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
     if cfg.residual_init:
         zero_last_layer(model, cfg.log_std_init)
     return model
+
+
+def _local_dim(venv) -> int:
+    """The agent's own observation size of a ``central_state`` multi-agent VecEnv (through wrappers)."""
+    while not hasattr(venv, "local_dim"):
+        venv = venv.venv
+    return int(venv.local_dim)
 
 
 def zero_last_layer(model, log_std_init: float) -> None:
@@ -387,17 +401,22 @@ class TrainedPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         o = self.stacked(np.asarray(obs, dtype=np.float32))
+        full = self.model.observation_space.shape[0]
+        if self.config.central_critic and o.shape[-1] < full:
+            # decentralised execution: the actor reads only the agent's own entries (train.mappo); the
+            # arena state and one-hot the critic read in training are not needed, fed as zeros
+            o = np.concatenate([o, np.zeros((*o.shape[:-1], full - o.shape[-1]), np.float32)], axis=-1)
         action, _ = self.model.predict(self.normalize(o), deterministic=True)
         return action
 
 
 # --------------------------------------------------------------------------- CLI
-def main(algo: str, argv: list[str] | None = None, multiagent: bool = False) -> Path:
+def main(algo: str, argv: list[str] | None = None, multiagent: bool = False, central_critic: bool = False) -> Path:
     import argparse
 
     from . import config as C
 
-    name = "multiagent" if multiagent else algo
+    name = "mappo" if central_critic else "multiagent" if multiagent else algo
     ap = argparse.ArgumentParser(
         prog=f"python -m train.{name}", formatter_class=argparse.RawDescriptionHelpFormatter,
         description=f"Train {algo.upper()} on a SplitFlyer env (config file + --set overrides).",
@@ -415,6 +434,9 @@ def main(algo: str, argv: list[str] | None = None, multiagent: bool = False) -> 
         if multiagent != cfg.multiagent:
             want = "python -m train.multiagent" if cfg.multiagent else f"python -m train.{algo}"
             raise ValueError(f"env_id {cfg.env_id!r}: run this config with {want}")
+        if central_critic != cfg.central_critic:
+            want = "python -m train.mappo" if cfg.central_critic else "python -m train.multiagent"
+            raise ValueError(f"central_critic={cfg.central_critic}: run this config with {want}")
         run = Path(args.run_dir) if args.run_dir else default_run_dir(args.config, cfg)
         out = train(cfg, run, resume=args.resume, argv=[f"python -m train.{name}", *(argv or sys.argv[1:])])
     except ValueError as err:

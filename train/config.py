@@ -91,6 +91,9 @@ class TrainConfig:
     env_groups: list = field(default_factory=list)
     """env-argument tables laid over env_kwargs, one per group of the num_envs worlds (split evenly, in
     order): one training batch over several conditions, e.g. [{physics = "report"}, {physics = "full"}]"""
+    central_critic: bool = False
+    """multi-agent only: a centralised critic (python -m train.mappo; the critic also reads the arena's global
+    state and the agent's index, the actor only the agent's own observation)"""
     seed: int = 0
     """training seed: torch / numpy / SB3 and the env (world i of the training env: 10007 seed + i)"""
     total_timesteps: int = 2_000_000
@@ -221,6 +224,8 @@ def validate(cfg: TrainConfig) -> None:
         raise ValueError(f"unknown env id {cfg.env_id!r}; valid env ids: {list(ENV_IDS)}")
     if cfg.multiagent and cfg.algo != "ppo":
         raise ValueError("the multi-agent env is trained with PPO (python -m train.multiagent)")
+    if cfg.central_critic and not cfg.multiagent:
+        raise ValueError("central_critic: a centralised critic needs the multi-agent env (env_id = \"splitflyer_v0\")")
     if cfg.activation not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {list(ACTIVATIONS)}, got {cfg.activation!r}")
     for key in ("total_timesteps", "num_envs", "torch_threads", "numba_threads", "frame_stack", "checkpoint_every"):

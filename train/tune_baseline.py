@@ -16,6 +16,12 @@ over the same ``--episodes`` tuning episodes for every trial (seeds from 500 000
 training and evaluation seeds). The calibrated gains are the first trial, so the result is never
 worse than them on the tuning episodes.
 
+On ``splitflyer_v0`` (a multi-agent benchmark config: ``env_kwargs.task``) the tuned law is the
+split modules' ``BicopterGains`` (both boards run it; the docked quadcopter law stays calibrated),
+each trial flies the task's arenas (:func:`splitflyer_env.multiagent.tasks.evaluate_task`), the
+h-RMS is the mean over modules after the split, and the budget counts agent-steps, as the
+multi-agent RL budget does; default output ``train/models/multiagent_<task>_tuned_baseline``.
+
 Writes ``DIR/gains.json`` (best gains, calibrated gains, objective values, trials, env-steps,
 wall-clock, versions) and ``DIR/trials.csv``.
 """
@@ -32,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .common import REPO, _git_commit, _write_json, versions
-from .config import load
+from .config import MULTIAGENT_ENV_ID, load
 
 TUNE_SEED = 500_000_000
 BICOPTER_TUNED = ("kp_xy", "kd_xy", "ki_xy", "kp_z", "kd_z", "ki_z", "k_tau_p", "xi_filter_hz")
@@ -41,6 +47,7 @@ FAILURE_PENALTY = 1.0  # m of objective per failed episode
 
 
 def gains_class(env_id: str):
+    # the multi-agent env (splitflyer_v0): the split modules' bicopter law, what its tasks fly after the split
     if "Quadcopter" in env_id:
         from splitflyer_env.controllers.quad import QuadGains
 
@@ -59,14 +66,34 @@ def objective_value(res: dict) -> float:
     return float(np.mean(res["h_rms"]) + FAILURE_PENALTY * np.mean(1.0 - res["success"]))
 
 
+def _rollout(env_id: str, env_kwargs: dict, episodes: int) -> dict:
+    """The baseline (residual 0) on the tuning episodes: per-episode ``h_rms``, ``success``, ``steps``
+    (multi-agent: a benchmark task's arenas by :func:`splitflyer_env.multiagent.tasks.evaluate_task`,
+    h-RMS the mean over the modules, steps the agent-steps, as the RL budget counts them)."""
+    if env_id == MULTIAGENT_ENV_ID:
+        from splitflyer_env.multiagent.tasks import evaluate_task
+
+        kw = dict(env_kwargs)
+        task = kw.pop("task", None)
+        if task is None:
+            raise ValueError("tuning the multi-agent baseline needs env_kwargs.task (a benchmark task)")
+        res = evaluate_task(task, None, episodes, TUNE_SEED, **kw)
+        fin = np.isfinite(res["h_rms"])  # a module that ended before SETTLE_DELAY after the split has none
+        h = np.where(fin.any(axis=1), np.where(fin, res["h_rms"], 0.0).sum(axis=1) / np.maximum(fin.sum(axis=1), 1),
+                     FAILURE_PENALTY)
+        return {"h_rms": h, "success": res["success"].astype(float),
+                "steps": np.array([res["agent_steps"]])}
+    from splitflyer_env.experiments.rl import rollout
+
+    return rollout(env_id, env_kwargs, [None], episodes, TUNE_SEED)
+
+
 def tune(env_id: str, env_kwargs: dict, budget_steps: int, episodes: int = 32, seed: int = 0,
          min_trials: int = 2) -> dict:
     """Tune the baseline's gains (see the module docstring); returns the result dict."""
     import optuna
 
-    from splitflyer_env.experiments.rl import rollout
-
-    if env_kwargs.get("action_type") != "residual":
+    if env_kwargs.get("action_type") not in ("residual", "residual_acceleration"):
         env_kwargs = {**env_kwargs, "action_type": "residual"}  # residual 0 is the baseline
     cls, names = gains_class(env_id)
     calibrated = dataclasses.asdict(cls())
@@ -81,7 +108,7 @@ def tune(env_id: str, env_kwargs: dict, budget_steps: int, episodes: int = 32, s
         for k in names:
             v = calibrated[k]
             g[k] = trial.suggest_float(k, v / 4, v * 4, log=True) if v > 0 else 0.0
-        res = rollout(env_id, {**env_kwargs, "baseline_gains": cls(**g)}, [None], episodes, TUNE_SEED)
+        res = _rollout(env_id, {**env_kwargs, "baseline_gains": cls(**g)}, episodes)
         used["steps"] += int(res["steps"].sum())
         trial.set_user_attr("env_steps", int(res["steps"].sum()))
         trial.set_user_attr("h_rms", float(np.mean(res["h_rms"])))
@@ -146,9 +173,14 @@ def main(argv: list[str] | None = None) -> Path:
     try:
         cfg = load(args.config, args.overrides)
         if cfg.multiagent:
-            raise ValueError("tune_baseline tunes the single-agent baselines (Bicopter-v0, Quadcopter-v0)")
-        vehicle = "quadcopter" if "Quadcopter" in cfg.env_id else "bicopter"
-        out = Path(args.out) if args.out else REPO / "train" / "models" / f"{vehicle}_tuned_baseline"
+            task = cfg.env_kwargs.get("task")
+            if task is None:
+                raise ValueError("tune_baseline tunes the multi-agent baseline on a benchmark task: the config's "
+                                 "env_kwargs.task")
+            name = f"multiagent_{task}_tuned_baseline"
+        else:
+            name = f"{'quadcopter' if 'Quadcopter' in cfg.env_id else 'bicopter'}_tuned_baseline"
+        out = Path(args.out) if args.out else REPO / "train" / "models" / name
         if (out / "gains.json").exists():
             raise ValueError(f"{str(out / 'gains.json')!r} exists; remove it or pass another --out (nothing overwritten)")
         budget = cfg.total_timesteps if args.budget_steps is None else args.budget_steps

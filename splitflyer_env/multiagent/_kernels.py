@@ -34,8 +34,8 @@ NEVER, GROUND, MIDAIR, START_SPLIT, MIDAIR_REDOCK, START_SPLIT_DOCK = 0, 1, 2, 3
 MOTOR, THRUST_TORQUE, RESIDUAL, RESIDUAL_ACCELERATION = 0, 1, 2, 3
 (C_DT, C_SCHEDULE, C_PREROLL, C_SINK, C_SETTLE, C_MOVE, C_MAX_STEPS, C_EFF_DIM, C_TH_QUAD, C_TH_MOD, C_TAU_DOCKED,
  C_TAU_SPLIT, C_ACTION, C_RES_SCALE, C_F_QUAD, C_F_MOD, C_REQ, C_TTS_NONE, C_SPREAD, C_RETURN, C_APPROACH_MOVE,
- C_APPROACH_DEPTH, C_APPROACH_SPEED) = range(23)
-C_SIZE = 23
+ C_APPROACH_DEPTH, C_APPROACH_SPEED, C_ROBOT_PATH, C_MODULE_PATH, C_PATH_DELAY) = range(26)
+C_SIZE = 26
 # per-agent terms (R, 2, T_SIZE): the module task's term row (splitflyer_env.task.terms)
 
 
@@ -67,10 +67,27 @@ def _table(tab, row, sink, dt, out):
 
 
 @_jit
+def _add_row(tab, row, out):
+    """``out`` (9) += row ``row`` of a path table (held at both ends)."""
+    row = min(max(row, 0), tab.shape[0] - 1)
+    for i in range(9):
+        out[i] += tab[row, i]
+
+
+@_jit
 def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out):
     """Agent (robot ``r``, module ``k``)'s reference p, v, a (``out`` 9) at control step ``step``.
 
-    docked: the robot's reference; split: the module's own (see splitflyer_v0, split schedules)."""
+    docked: the robot's reference; split: the module's own (see splitflyer_v0, split schedules);
+    outside the ground schedule, ``quad_tab`` is the robot path (every reference moves with it:
+    C_ROBOT_PATH) and ``mod_tab`` the module paths (C_MODULE_PATH)."""
+    _schedule_reference(r, k, step, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out)
+    if cs[C_ROBOT_PATH] > 0.0:
+        _add_row(quad_tab, step, out)
+
+
+@_jit
+def _schedule_reference(r, k, step, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out):
     sched = int(cs[C_SCHEDULE])
     dt = cs[C_DT]
     for i in range(9):
@@ -86,6 +103,8 @@ def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad
     if sched == START_SPLIT:
         for i in range(3):
             out[i] = goal[r, k, i]
+        if cs[C_MODULE_PATH] > 0.0:
+            _add_row(mod_tab[k], step, out)
         return
     for i in range(3):
         out[i] = hover[r, i]
@@ -105,12 +124,15 @@ def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad
         return
     if math.isfinite(ts):
         _midair_reference(r, k, step * dt - ts, hover, goal, dz, cs, out)
+        if cs[C_MODULE_PATH] > 0.0 and not docked:
+            _add_row(mod_tab[k], step - int(round(ts / dt)) - int(cs[C_PATH_DELAY]), out)
 
 
 @_jit
 def _midair_reference(r, k, t, hover, goal, dz, cs, out):
     """After a mid-air release (``t`` s ago): first spread vertically (the upper module up, the
-    lower down, C_SPREAD each, in C_SETTLE s), then move to the own hover points in C_MOVE s."""
+    lower down, C_SPREAD each, in C_SETTLE s), then move to the own points (``goal``, its height
+    included) in C_MOVE s."""
     settle, move = cs[C_SETTLE], cs[C_MOVE]
     sa, dsa, ddsa = _min_jerk(t / settle)
     sb, dsb, ddsb = _min_jerk((t - settle) / move)
@@ -124,6 +146,11 @@ def _midair_reference(r, k, t, hover, goal, dz, cs, out):
         out[i] += sb * d
         out[3 + i] = dsb / move * d
         out[6 + i] = ddsb / (move * move) * d
+    lane = goal[r, k, 2] - hover[r, 2]  # the own point's height above the hover point (goal_layout="swap")
+    if lane != 0.0:
+        out[2] += sb * lane
+        out[5] += dsb / move * lane
+        out[8] += ddsb / (move * move) * lane
 
 
 @_jit

@@ -21,8 +21,9 @@ import numpy as np
 from .._args import Arg, table
 from .._snapshot import capture, restore
 from ..controllers import firmware as FW
+from ..controllers.bicopter import BicopterGains
 from ..controllers.mode import BICOPTER
-from ..controllers.quad import allocation_matrix
+from ..controllers.quad import QuadGains, allocation_matrix
 from ..controllers.stack import ModuleFlightSoftware, _default_map
 from ..limits import check_integrable
 from ..params import QuadParams, RateConfig
@@ -40,7 +41,7 @@ from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
 from ..task.weather import Weather
-from ..trajectories import PhasedTrajectory
+from ..trajectories import PATH_SHAPES, PhasedTrajectory, path_offsets
 from ..world import N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
 
@@ -68,6 +69,12 @@ APPROACH_SPEED = 0.1  # m/s, the lower module's closing speed in the rise (a thi
 DOCKING_BONUS = 10.0  # reward of each agent at the step its robot re-docks (the approach's success)
 LAND_SINK_RATE = 0.3  # m/s, reference descent below the floor after a landing (as scenarios: beats the ground-effect cushion)
 SPLIT_TIME_NONE = -1.0  # observation value of "time to the scheduled split" when none is scheduled
+PATH_RADIUS = 0.3  # m, default size of robot_path / module_path (our choice: inside the 3 x 3 m arena beside a 1 m separation)
+PATH_SPEED = 0.3  # m/s, default path speed (our choice: about the paper flights' 0.26-0.42 m/s, trajectories)
+GOAL_LAYOUTS = ("beside", "swap")  # the modules' own points: beside their robot, or across the row (see module_goal)
+LANE_SPACING = 0.15  # m, default height step between the robots' goal lanes of goal_layout="swap" (our choice:
+# 5 module heights, so the crossing modules pass 7.5 cm apart vertically at the closest, with two robots)
+MODULE_PATH_SPLITS = ("midair", "start_split")  # module_path: after the move to the own point / from the start
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -86,6 +93,13 @@ class MultiAgentConfig(ModuleTaskConfig):
     separation: float
     robot_spacing: float
     ground_effect: bool
+    robot_path: str = "hover"
+    module_path: str = "hover"
+    path_radius: float = PATH_RADIUS
+    path_speed: float = PATH_SPEED
+    goal_layout: str = "beside"
+    lane_spacing: float = LANE_SPACING
+    baseline_gains: tuple = (None, None)  # (BicopterGains | None, QuadGains | None) of the built-in baseline
 
 
 def make_multiagent_config(
@@ -115,6 +129,13 @@ def make_multiagent_config(
     physics="paper",
     disturbance=None,
     safety=None,
+    robot_path: str = "hover",
+    module_path: str = "hover",
+    path_radius: float | None = None,
+    path_speed: float | None = None,
+    goal_layout: str = "beside",
+    lane_spacing: float | None = None,
+    baseline_gains=None,
 ) -> MultiAgentConfig:
     """Validate the multi-agent env's arguments (documented in :mod:`splitflyer_env.splitflyer_v0`;
     ranges in :data:`MA_ARGS`, which shares its common entries with the single-agent envs)."""
@@ -169,12 +190,71 @@ def make_multiagent_config(
     if split_time_given and math.isfinite(split_time) and split_time >= steps / rates.control_hz:
         raise ValueError(f"split_time={split_time:g} s is not before the end of the episode ({steps / rates.control_hz:g} s): "
                          "the split would never happen (use split='never', or split_time=inf with split_on_request)")
-    _check_layout(params, split, num_robots, hp, separation, robot_spacing, arena)
+    paths = _parse_paths(split, robot_path, module_path, path_radius, path_speed, goal_layout, lane_spacing)
+    gains = _parse_baseline_gains(baseline_gains, shared["action_type"])
+    _check_layout(params, split, num_robots, hp, separation, robot_spacing, arena, **paths)
     return MultiAgentConfig(
         **shared, params=params, split=split, split_time=float(split_time), split_on_request=split_on_request,
         num_robots=num_robots, hover_position=tuple(float(v) for v in hp), separation=separation,
-        robot_spacing=robot_spacing, ground_effect=ground_effect,
+        robot_spacing=robot_spacing, ground_effect=ground_effect, **paths, baseline_gains=gains,
     )
+
+
+def _parse_paths(split, robot_path, module_path, path_radius, path_speed, goal_layout, lane_spacing) -> dict:
+    """The moving references and the goal layout (see :mod:`splitflyer_env.splitflyer_v0`): each only
+    where the schedule has it, its size arguments only with it (refused otherwise, not ignored)."""
+    A = MA_ARGS
+    robot_path = A["robot_path"].parse(robot_path)
+    module_path = A["module_path"].parse(module_path)
+    goal_layout = A["goal_layout"].parse(goal_layout)
+    if robot_path != "hover" and split == "ground":
+        raise ValueError(f"robot_path={robot_path!r} is not used with split='ground' (the sequential experiment flies "
+                         "its own trajectories)")
+    if module_path != "hover" and split not in MODULE_PATH_SPLITS:
+        raise ValueError(f"module_path={module_path!r} needs split in {MODULE_PATH_SPLITS} (the modules' own flight "
+                         f"after the split), got split={split!r}")
+    moving = robot_path != "hover" or module_path != "hover"
+    for name, v in (("path_radius", path_radius), ("path_speed", path_speed)):
+        if v is not None and not moving:
+            raise ValueError(f"{name} is only used with a robot_path or module_path other than 'hover', got {name}={v!r}")
+    if goal_layout != "beside" and split in ("never", "ground"):
+        raise ValueError(f"goal_layout={goal_layout!r} needs a split in flight (the modules' own points), got split={split!r}")
+    if lane_spacing is not None and goal_layout != "swap":
+        raise ValueError(f"lane_spacing is only used with goal_layout='swap', got lane_spacing={lane_spacing!r}")
+    radius = A["path_radius"].parse(path_radius)
+    speed = A["path_speed"].parse(path_speed)
+    lanes = A["lane_spacing"].parse(lane_spacing)
+    return dict(robot_path=robot_path, module_path=module_path,
+                path_radius=PATH_RADIUS if radius is None else float(radius),
+                path_speed=PATH_SPEED if speed is None else float(speed),
+                goal_layout=goal_layout, lane_spacing=LANE_SPACING if lanes is None else float(lanes))
+
+
+def _parse_baseline_gains(value, action_type) -> tuple:
+    """``baseline_gains``: a ``BicopterGains`` (the split modules' law), a ``QuadGains`` (the docked
+    law) or a pair of them, for the residual action types' built-in baseline."""
+    if value is None:
+        return (None, None)
+    if action_type not in ("residual", "residual_acceleration"):
+        raise ValueError("baseline_gains is only used with action_type='residual' or 'residual_acceleration', "
+                         f"got action_type={action_type!r}")
+    items = list(value) if isinstance(value, (tuple, list)) else [value]
+    bic = [g for g in items if isinstance(g, BicopterGains)]
+    quad = [g for g in items if isinstance(g, QuadGains)]
+    if len(bic) + len(quad) != len(items) or len(bic) > 1 or len(quad) > 1 or not items:
+        raise ValueError("baseline_gains must be a BicopterGains, a QuadGains or a pair of one of each, got "
+                         f"{value!r}")
+    return (bic[0] if bic else None, quad[0] if quad else None)
+
+
+def _path_box(kind: str, radius: float, mirror_x: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The (lo, hi) offsets a :func:`~splitflyer_env.trajectories.path_offsets` path can reach."""
+    lo, hi = {"hover": ((0, 0), (0, 0)), "circle": ((-2, -1), (0, 1)), "line": ((-1, 0), (1, 0)),
+              "figure8": ((-1, -0.5), (1, 0.5))}[kind]
+    lo, hi = np.array([*lo, 0.0]) * radius, np.array([*hi, 0.0]) * radius
+    if mirror_x:
+        lo[0], hi[0] = -hi[0], -lo[0]
+    return lo, hi
 
 
 START_SPREAD = 0.1  # m, the robots' and modules' start positions: reference + U(-0.1, 0.1) per axis (reset_worlds)
@@ -185,9 +265,12 @@ def _collision_distance(params: QuadParams) -> float:
     return 2.0 * (params.cw.arm_length + params.cw.prop_radius)
 
 
-def _check_layout(params, split, num_robots, hp, separation, robot_spacing, arena) -> None:
+def _check_layout(params, split, num_robots, hp, separation, robot_spacing, arena, robot_path="hover",
+                  module_path="hover", path_radius=PATH_RADIUS, path_speed=PATH_SPEED, goal_layout="beside",
+                  lane_spacing=LANE_SPACING) -> None:
     """``ValueError`` if two bodies would collide at the start, or a start or reference point of any
-    robot or module leaves the arena (every such episode would end at its first steps)."""
+    robot or module (its paths' reach and the swap layout's lanes included) leaves the arena (every
+    such episode would end at its first steps)."""
     d = _collision_distance(params)
     if num_robots > 1 and robot_spacing - 2 * START_SPREAD < d:
         raise ValueError(f"robot_spacing={robot_spacing:g} m: robots drawn +-{START_SPREAD:g} m around points that close "
@@ -210,12 +293,22 @@ def _check_layout(params, split, num_robots, hp, separation, robot_spacing, aren
         lo = lo - [0.5 * separation + 2 * GROUND_CIRCLE_RADIUS, 0.0, 0.0]
         hi = hi + [0.5 * separation, 0.0, 0.0]
         lo[2] = 0.0
+    if goal_layout == "swap":
+        lane = 0.5 * (num_robots - 1) * lane_spacing
+        lo, hi = lo - [0.0, 0.0, lane], hi + [0.0, 0.0, lane]
+    plo, phi = _path_box(robot_path, path_radius)
+    mlo = np.minimum(*(_path_box(module_path, path_radius, m)[0] for m in (False, True)))
+    mhi = np.maximum(*(_path_box(module_path, path_radius, m)[1] for m in (False, True)))
+    lo, hi = lo + plo + mlo, hi + phi + mhi
     lo, hi = lo - START_SPREAD, hi + START_SPREAD
     if split == "ground":
         lo[2] = 0.0
+    moving = "" if robot_path == module_path == "hover" else \
+        f", robot_path={robot_path!r}, module_path={module_path!r}, path_radius {path_radius:g} m"
+    lanes = f", goal_layout='swap' lanes {lane_spacing:g} m" if goal_layout == "swap" else ""
     check_in_arena(f"the layout of {num_robots} robot(s) (hover_position {tuple(float(v) for v in hp)}, robot_spacing "
-                   f"{robot_spacing:g} m, separation {separation:g} m, split={split!r}, starts +-{START_SPREAD:g} m)",
-                   lo, hi, arena)
+                   f"{robot_spacing:g} m, separation {separation:g} m, split={split!r}{moving}{lanes}, starts "
+                   f"+-{START_SPREAD:g} m)", lo, hi, arena)
 
 
 MA_ARGS = {
@@ -232,6 +325,13 @@ MA_ARGS = {
         Arg("robot_spacing", "number", lo=0.0, lo_open=True, hi=MAX_ARENA, reason="m between robots along y"),
         Arg("ground_effect", "bool"),
         Arg("reset_when", "choice", choices=("all_done", "any_done")),
+        Arg("robot_path", "choice", choices=PATH_SHAPES),
+        Arg("module_path", "choice", choices=PATH_SHAPES),
+        Arg("path_radius", "number", lo=0.0, lo_open=True, hi=MAX_ARENA, none=True, reason="m, size of the paths"),
+        Arg("path_speed", "number", lo=0.0, lo_open=True, hi=10.0, none=True,
+            reason="m/s, the paths' speed; 10 m/s bounds the start speeds too"),
+        Arg("goal_layout", "choice", choices=GOAL_LAYOUTS),
+        Arg("lane_spacing", "number", lo=0.0, hi=MAX_ARENA, none=True, reason="m between the swap layout's height lanes"),
     ),
 }
 
@@ -293,8 +393,10 @@ class MultiAgentTaskCore:
         self.tau_scale_docked = 0.5 * p.arm_length * fmax
         self.mixer = np.linalg.inv(allocation_matrix(p))  # (T, Mx, My, Mz) -> 4 motors
         # ---------------------------------------------------------------- baseline (residual)
+        bic_gains, quad_gains = cfg.baseline_gains
         self.software = tuple(ModuleFlightSoftware(m, R, quad_params=p, control_hz=cfg.rates.control_hz,
-                                                   onboard_hz=cfg.rates.onboard_hz) for m in self.modules)
+                                                   onboard_hz=cfg.rates.onboard_hz, bicopter_gains=bic_gains,
+                                                   quad_gains=quad_gains) for m in self.modules)
         # the compiled on-board period's board maps (see _act_residual); scratch, not state
         self._quad_boards = _default_map(R, N_MODULES)  # quadcopter board k runs software k on robot r
         w = np.arange(N_MODULES * R, dtype=np.int64)
@@ -362,6 +464,17 @@ class MultiAgentTaskCore:
             self.quad_tab = _tabulate(self.quad_traj, self.dt)
             tabs = [_tabulate(tr, self.dt) for tr in self.module_traj]
             self.mod_tab = np.ascontiguousarray(np.stack(tabs))
+        else:
+            # the moving references, sampled at every control step of the episode and its look-ahead
+            n = cfg.max_episode_steps + max(cfg.lookahead_steps, default=0) + 1
+            t = np.arange(n) * self.dt
+            if cfg.robot_path != "hover":
+                self.quad_tab = path_offsets(cfg.robot_path, cfg.path_radius, cfg.path_speed, t)
+            if cfg.module_path != "hover":
+                # the CW module (to -x) flies the path as drawn, the CCW module its mirror image: both outward
+                self.mod_tab = np.ascontiguousarray(np.stack([
+                    path_offsets(cfg.module_path, cfg.path_radius, cfg.path_speed, t, mirror_x=m == 1)
+                    for m in range(N_MODULES)]))
         # per robot: its hover point and its modules' own points (robot offsets included)
         self.hover = np.asarray(cfg.hover_position) + self.robot_offset
         self.goal = self.module_goal()
@@ -383,6 +496,10 @@ class MultiAgentTaskCore:
         cs[KN.C_RES_SCALE] = cfg.residual_scale
         cs[KN.C_F_QUAD], cs[KN.C_F_MOD] = self.quad_hover_f, self.module_hover_f
         cs[KN.C_TTS_NONE] = SPLIT_TIME_NONE
+        cs[KN.C_ROBOT_PATH] = cfg.split != "ground" and cfg.robot_path != "hover"
+        cs[KN.C_MODULE_PATH] = cfg.module_path != "hover"
+        # midair: the module path starts once the module has reached its own point (spread + move)
+        cs[KN.C_PATH_DELAY] = round((MIDAIR_SETTLE + MIDAIR_MOVE) / self.dt) if cfg.split == "midair" else 0
         self.cs = cs
         self.tc = task_constants(cfg)
         self._terms = np.zeros((R, N_MODULES, T_SIZE))
@@ -412,12 +529,45 @@ class MultiAgentTaskCore:
 
     # ================================================================= reference
     def module_goal(self) -> np.ndarray:
-        """(R, 2, 3) each module's own hover point after a split: hover_position -/+ separation/2
-        in x (the CW module to -x)."""
-        g = np.broadcast_to(np.asarray(self.cfg.hover_position), (self.R, N_MODULES, 3)).copy()
-        g[:, 0, 0] -= 0.5 * self.cfg.separation
-        g[:, 1, 0] += 0.5 * self.cfg.separation
-        return g + self.robot_offset[:, None, :]
+        """(R, 2, 3) each module's own hover point after a split: its robot's hover point -/+
+        separation/2 in x (the CW module to -x); ``goal_layout="swap"``: across the row (the robot's
+        y offset negated: robot k's modules go beside robot K-1-k), at its robot's height lane
+        hover_z + (k - (K-1)/2) lane_spacing (crossing modules pass at different heights)."""
+        cfg = self.cfg
+        g = np.broadcast_to(np.asarray(cfg.hover_position), (self.R, N_MODULES, 3)).copy()
+        g[:, 0, 0] -= 0.5 * cfg.separation
+        g[:, 1, 0] += 0.5 * cfg.separation
+        off = self.robot_offset.copy()
+        if cfg.goal_layout == "swap":
+            off[:, 1] = -off[:, 1]
+            off[:, 2] = (np.arange(self.R) % self.K - 0.5 * (self.K - 1)) * cfg.lane_spacing
+        return g + off[:, None, :]
+
+    STATE_DIM = 47  # per robot: docked flag 1, quadcopter body 13, two module bodies 26, errors 6, time to split 1
+
+    def global_state(self) -> np.ndarray:
+        """(W, K STATE_DIM) float64 global state of every arena for centralised critics: per robot, the
+        docked flag, the quadcopter body's true state (13), both module bodies' true states (2 x 13),
+        the true positions relative to each module's reference (2 x 3) and the time to the scheduled
+        split (-1: none)."""
+        w = self.world
+        parts = [w.docked.astype(float)[:, None], w.quad.sim.state[:, :13],
+                 w.modules.sim.state[:, :13].reshape(self.R, 26),
+                 (w.body_state()[..., 0:3] - self.reference(self.time)[..., 0:3]).reshape(self.R, 6),
+                 np.where(np.isfinite(self.split_at), self.split_at - self.time, -1.0)[:, None]]
+        return np.concatenate(parts, axis=1).reshape(self.W, self.K * self.STATE_DIM)
+
+    def reference_box(self, robots) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of a box holding every reference point of ``robots``: their hover points
+        and their modules' own points, with the reach of the robot and module paths."""
+        cfg = self.cfg
+        robots = np.asarray(robots, dtype=np.int64)
+        plo, phi = _path_box(cfg.robot_path, cfg.path_radius) if cfg.split != "ground" else (0.0, 0.0)
+        goals = self.goal[robots]  # (n, 2, 3)
+        m = [_path_box(cfg.module_path, cfg.path_radius, k == 1) for k in range(N_MODULES)]
+        lo = np.minimum(self.hover[robots].min(axis=0), np.min([goals[:, k].min(axis=0) + m[k][0] for k in range(2)], 0))
+        hi = np.maximum(self.hover[robots].max(axis=0), np.max([goals[:, k].max(axis=0) + m[k][1] for k in range(2)], 0))
+        return lo + plo, hi + phi
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """(R, 2, 9) each agent's p, v, a reference at times ``t`` (R,) s since reset (rounded to

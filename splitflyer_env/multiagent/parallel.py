@@ -13,6 +13,7 @@ from pettingzoo import ParallelEnv
 
 from ..envs.config import check_known, check_seed
 from .core import TERM_FLAGS, TERM_FLOATS, MultiAgentTaskCore, agent_names, make_multiagent_config
+from .tasks import task_env_kwargs
 
 RENDER_MODES = ["human", "rgb_array"]
 _INFO_KEYS = tuple(k for k, _ in TERM_FLOATS)
@@ -29,8 +30,10 @@ class SplitFlyerParallelEnv(ParallelEnv):
 
     metadata = {"render_modes": RENDER_MODES, "name": "splitflyer_v0", "render_fps": 100, "is_parallelizable": True}
 
-    def __init__(self, render_mode: str | None = None, **kwargs):
+    def __init__(self, render_mode: str | None = None, task: str | None = None, **kwargs):
         check_known("keyword arguments", kwargs, config_arg_names())
+        self.task = task
+        kwargs = task_env_kwargs(task, kwargs)  # a benchmark task's arguments (multiagent.tasks), kwargs over them
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
         self.config = make_multiagent_config(**kwargs)
@@ -199,17 +202,11 @@ class SplitFlyerParallelEnv(ParallelEnv):
         """Global state for centralised critics (float32): per robot, the docked flag, the
         quadcopter body's true state (13) and both module bodies' true states (2 x 13), true
         positions relative to each module's reference (2 x 3) and the time to the scheduled split."""
-        core = self._core
-        w = core.world
-        parts = [w.docked.astype(float)[:, None], w.quad.sim.state[:, :13],
-                 w.modules.sim.state[:, :13].reshape(core.R, 26),
-                 (w.body_state()[..., 0:3] - core.reference(core.time)[..., 0:3]).reshape(core.R, 6),
-                 np.where(np.isfinite(core.split_at), core.split_at - core.time, -1.0)[:, None]]
-        return np.concatenate(parts, axis=1).reshape(-1).astype(np.float32)
+        return self._core.global_state().reshape(-1).astype(np.float32)
 
     @property
     def state_space(self) -> spaces.Box:
-        return spaces.Box(-np.inf, np.inf, (self.config.num_robots * 47,), dtype=np.float32)
+        return spaces.Box(-np.inf, np.inf, (self.config.num_robots * MultiAgentTaskCore.STATE_DIM,), dtype=np.float32)
 
     def render(self):
         from ..envs.render import render_frame

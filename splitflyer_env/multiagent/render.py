@@ -44,12 +44,11 @@ class ArenaRenderer(WorldRenderer):
 
     def view_box(self) -> tuple[np.ndarray, np.ndarray]:
         """The fixed view of this arena (a video does not jump): a cube around every hover point and
-        module point of its robots, ``VIEW_MARGIN`` more on each side, from the floor up, inside the
+        module point of its robots and their paths' reach (``core.reference_box``), ``VIEW_MARGIN`` more on each side, from the floor up, inside the
         arena's bounds."""
         core = self.core
-        robots = core.robots_of([self.world])
-        pts = np.concatenate([core.hover[robots], core.goal[robots].reshape(-1, 3)])
-        lo, hi = pts.min(axis=0) - self.VIEW_MARGIN, pts.max(axis=0) + self.VIEW_MARGIN
+        lo, hi = core.reference_box(core.robots_of([self.world]))
+        lo, hi = lo - self.VIEW_MARGIN, hi + self.VIEW_MARGIN
         half = 0.5 * float(np.max(hi[:2] - lo[:2]))
         mid = 0.5 * (lo + hi)
         ax_, ay_, az_ = core.cfg.arena

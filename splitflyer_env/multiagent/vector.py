@@ -11,7 +11,9 @@ with one batched call. Arrays are (W, A, ...) with A = 2 K agents in ``possible_
   as one agent is done, the other agents being *truncated* there (their episode was cut short,
   not ended by their MDP). Agents already done in a still-running arena get observation 0 and
   reward 0, and their actions are ignored. ``infos["final_obs"]`` (W, A, obs_dim) holds the last
-  observation of the arenas reset in this step (``infos["reset"]`` (W,) bool).
+  observation of the arenas reset in this step (``infos["reset"]`` (W,) bool), and, when any
+  reset, ``infos["final_state"]`` their global state before it (``core.global_state()`` rows);
+* ``state()``: (W, K STATE_DIM) the global state of every arena (the parallel env's ``state()``).
 
 :class:`SplitFlyerMultiAgentSB3VecEnv` flattens the slots (parameter sharing: one policy for
 every agent) and runs the arenas with ``reset_when="any_done"``, so every slot's episode ends
@@ -33,6 +35,7 @@ from gymnasium import spaces
 from ..envs.config import check_known, check_seed
 from .core import MA_ARGS, MultiAgentTaskCore, agent_names, make_multiagent_config
 from .parallel import _FLAG_KEYS, _INFO_KEYS, config_arg_names
+from .tasks import task_env_kwargs
 
 RESET_WHEN = ("all_done", "any_done")
 
@@ -42,8 +45,10 @@ class SplitFlyerMultiAgentVectorEnv:
 
     render_mode = None  # the batched arenas do not render (one arena's PettingZoo env does)
 
-    def __init__(self, num_envs: int = 1, reset_when: str = "all_done", **kwargs):
+    def __init__(self, num_envs: int = 1, reset_when: str = "all_done", task: str | None = None, **kwargs):
         check_known("keyword arguments", kwargs, [a for a in config_arg_names() if a != "render_mode"])
+        self.task = task
+        kwargs = task_env_kwargs(task, kwargs)  # a benchmark task's arguments (multiagent.tasks), kwargs over them
         MA_ARGS["num_envs"].parse(num_envs)
         MA_ARGS["reset_when"].parse(reset_when)
         self.reset_when = reset_when
@@ -114,11 +119,16 @@ class SplitFlyerMultiAgentVectorEnv:
             # the last observation of every agent of a finished arena: the sense() above (agents that
             # ended earlier have 0), then the reset arenas take their first observation
             infos["final_obs"][finished] = self._view(core.obs)[finished]
+            infos["final_state"] = core.global_state()  # (W, K STATE_DIM), rows of the finished arenas before their reset
             ws = np.flatnonzero(finished)
             core.reset_worlds(ws, [self._rngs[w] for w in ws])
             core.sense(ws)
         obs = self._view(core.obs).copy()
         return obs, rew, term, trunc, infos
+
+    def state(self) -> np.ndarray:
+        """(W, K STATE_DIM) float32 global state of every arena (centralised critics)."""
+        return self.core.global_state().astype(np.float32)
 
     def close(self) -> None:
         pass
@@ -132,14 +142,20 @@ def _sb3():
     return VecEnv
 
 
-def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, **kwargs):
+def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, central_state: bool = False, **kwargs):
     """All (arena, agent) slots of ``num_envs`` arenas as one SB3 ``VecEnv`` (parameter sharing).
 
     ``kwargs``: the multi-agent env's arguments. ``seed``: arena w gets ``seed + w`` at the first
-    ``reset()``.
+    ``reset()``. ``central_state=True``: each slot's observation is its agent's observation, then
+    its arena's global state (``state()``, K STATE_DIM) and a one-hot of the agent's index in the
+    arena (A): what a centralised critic reads (:class:`train.mappo.CentralCriticPolicy`'s actor
+    reads only the first ``obs_dim`` entries, the agent's own); terminal observations carry the
+    state before the arena's reset.
     """
     MA_ARGS["num_envs"].parse(num_envs)
     check_seed(seed)
+    if not isinstance(central_state, (bool, np.bool_)):
+        raise ValueError(f"central_state must be a bool, got {central_state!r}")
     VecEnv = _sb3()
 
     class SplitFlyerMultiAgentSB3VecEnv(VecEnv):
@@ -149,14 +165,20 @@ def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, **kw
             self.venv = venv
             self._actions = None
             n = venv.num_envs * venv.num_agents
-            super().__init__(n, venv.single_observation_space, venv.single_action_space)
+            self.local_dim = venv.core.obs_dim  # each slot's own observation: the first local_dim entries
+            obs_space = venv.single_observation_space
+            if central_state:
+                A = venv.num_agents
+                dim = self.local_dim + venv.core.K * venv.core.STATE_DIM + A
+                obs_space = spaces.Box(-np.inf, np.inf, (dim,), dtype=np.float32)
+                self._onehot = np.tile(np.eye(A, dtype=np.float32), (venv.num_envs, 1))  # (n, A)
+            super().__init__(n, obs_space, venv.single_action_space)
             self._ep_ret = np.zeros(n)
             self._ep_len = np.zeros(n, dtype=np.int64)
             self._t0 = time.time()
 
         def reset(self):
             seeds = self._seeds
-            A = self.venv.num_agents
             seed = None if all(s is None for s in seeds) else int(seeds[0])
             obs, _ = self.venv.reset(seed=seed, options=self._options[0] or None)
             self._reset_seeds()
@@ -164,7 +186,16 @@ def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, **kw
             self._ep_ret[:] = 0.0
             self._ep_len[:] = 0
             self.reset_infos = [{} for _ in range(self.num_envs)]
-            return obs.reshape(self.venv.num_envs * A, -1)
+            return self._augment(obs, self.venv.state() if central_state else None)
+
+        def _augment(self, obs, state):
+            """(W, A, obs_dim) observations -> (n, dim) slots (with the arena state and agent one-hot)."""
+            n = self.num_envs
+            obs = obs.reshape(n, -1)
+            if not central_state:
+                return obs
+            st = np.repeat(np.asarray(state, dtype=np.float32), self.venv.num_agents, axis=0)
+            return np.concatenate([obs, st, self._onehot], axis=1)
 
         def step_async(self, actions):
             self._actions = np.asarray(actions).reshape(self.venv.num_envs, self.venv.num_agents, -1)
@@ -177,7 +208,8 @@ def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, **kw
             dones = term | trunc
             self._ep_ret += rew
             self._ep_len += 1
-            final = info["final_obs"].reshape(n, -1)
+            final = (self._augment(info["final_obs"], info["final_state"]) if central_state and "final_state" in info
+                     else info["final_obs"].reshape(n, -1))
             pos_err = info["position_error"].reshape(n)
             infos = []
             for i in range(n):
@@ -190,7 +222,8 @@ def make_sb3_multiagent_vec_env(num_envs: int = 8, seed: int | None = None, **kw
                     self._ep_ret[i] = 0.0
                     self._ep_len[i] = 0
                 infos.append(d)
-            return obs.reshape(n, -1), rew.astype(np.float32), dones, infos
+            obs = self._augment(obs, self.venv.state() if central_state else None)
+            return obs, rew.astype(np.float32), dones, infos
 
         def close(self):
             self.venv.close()
