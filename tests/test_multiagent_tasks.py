@@ -272,3 +272,10 @@ def test_central_state_view_and_the_actor_ignores_it():
         v1, v2 = model.policy.predict_values(x), model.policy.predict_values(y)
     assert torch.equal(a1, a2)  # decentralised execution: the state entries cannot change an action
     assert not torch.allclose(v1, v2)  # negative control: the critic does read them
+
+
+def test_readme_task_table_is_the_generated_one():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    assert T.task_table() in readme  # regenerate: python -c "from splitflyer_env.multiagent.tasks import task_table; print(task_table())"

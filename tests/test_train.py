@@ -17,7 +17,8 @@ from train import common  # noqa: E402
 from train import config as C  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-CONFIGS = sorted((REPO / "train" / "configs").glob("*.toml"))
+RLLIB_CONFIGS = sorted((REPO / "train" / "configs").glob("*_rllib_*.toml"))  # python -m train.rllib's own keys
+CONFIGS = sorted(set((REPO / "train" / "configs").glob("*.toml")) - set(RLLIB_CONFIGS))
 TINY = ["total_timesteps=256", "num_envs=4", "ppo.n_steps=64", "ppo.batch_size=64", "ppo.n_epochs=1",
         "sac.learning_starts=32", "sac.buffer_size=1000", "sac.batch_size=32", "sac.gradient_steps=1",
         "progress_bar=false", "env_kwargs.episode_length=0.5"]
@@ -43,6 +44,23 @@ def test_committed_configs_load(path):
         assert {g.get("physics") for g in cfg.env_groups} == {"report", "full"}
     if "scratch" in path.stem:
         assert cfg.env_kwargs["action_type"] == "thrust_torque" and not cfg.residual_init
+    if cfg.multiagent and "task" in cfg.env_kwargs:  # the multi-agent benchmark: a task, the learner's keys
+        from splitflyer_env.multiagent.tasks import TASK_NAMES
+
+        assert cfg.env_kwargs["task"] in TASK_NAMES and path.stem.startswith(f"multiagent_{cfg.env_kwargs['task']}_")
+        assert cfg.central_critic == path.stem.endswith("_mappo")
+        if "_safe_" in path.stem:
+            assert cfg.env_kwargs["safety"] == "envelope"
+            assert (REPO / cfg.baseline_gains / "gains.json").is_file()
+
+
+@pytest.mark.parametrize("path", RLLIB_CONFIGS, ids=[p.stem for p in RLLIB_CONFIGS])
+def test_committed_rllib_configs_load(path):
+    from splitflyer_env.multiagent.tasks import TASK_NAMES
+    from train.rllib import load
+
+    cfg = load(path)  # no Ray needed to read one
+    assert cfg.env_kwargs["task"] in TASK_NAMES
 
 
 def test_every_config_field_has_a_docstring():

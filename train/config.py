@@ -278,19 +278,22 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 
 def load(path: str | Path | None, overrides: list[str] = ()) -> TrainConfig:
     """The config of TOML file ``path`` (None: the defaults) with ``overrides`` applied."""
-    data: dict = {}
-    where = "defaults"
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"config file {str(path)!r} does not exist")
-        with open(path, "rb") as fh:
-            try:
-                data = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as err:
-                raise ValueError(f"config file {str(path)!r} is not valid TOML: {err}") from None
-        where = str(path)
-    return from_dict(apply_overrides(data, list(overrides)), where)
+    data = read_toml(path)
+    return from_dict(apply_overrides(data, list(overrides)), "defaults" if path is None else str(path))
+
+
+def read_toml(path: str | Path | None) -> dict:
+    """The tables of config file ``path`` (None: {}); a clear ``ValueError`` if missing or not TOML."""
+    if path is None:
+        return {}
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"config file {str(path)!r} does not exist")
+    with open(path, "rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as err:
+            raise ValueError(f"config file {str(path)!r} is not valid TOML: {err}") from None
 
 
 def diff(a: dict, b: dict, prefix: str = "") -> list[str]:
