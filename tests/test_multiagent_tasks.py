@@ -279,3 +279,10 @@ def test_readme_task_table_is_the_generated_one():
 
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
     assert T.task_table() in readme  # regenerate: python -c "from splitflyer_env.multiagent.tasks import task_table; print(task_table())"
+
+
+@pytest.mark.parametrize("task", ["swarm_crossing", "split_fly_apart"])
+def test_task_envs_pass_the_pettingzoo_api_test(task):
+    from pettingzoo.test import parallel_api_test
+
+    parallel_api_test(splitflyer_v0.parallel_env(task=task, action_type="residual", max_episode_steps=120), num_cycles=150)

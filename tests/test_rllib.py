@@ -66,7 +66,7 @@ def test_train_one_iteration_checkpoint_resume_and_evaluate(tmp_path):
     assert meta["agent_steps"] >= 400 and meta["env_steps"] >= 200  # 2 agents per arena step
     assert meta["evaluation"]["episodes"] == 3
     # lr = 0: the residual is still exactly its initial 0, so the checkpoint flies exactly the baseline
-    pol = RLlibPolicy(run / "checkpoint")
+    pol = RLlibPolicy(os.path.relpath(run / "checkpoint"))  # a relative path too (RLlib itself wants a URI)
     obs = np.random.default_rng(0).normal(size=(8, pol.module.observation_space.shape[0])).astype(np.float32)
     assert np.array_equal(pol(obs), np.zeros((8, 3)))
     kw = dict(cfg.env_kwargs)
@@ -84,6 +84,15 @@ def test_train_one_iteration_checkpoint_resume_and_evaluate(tmp_path):
                   resume=True)
     assert meta2["resumed_from_iteration"] == 1 and meta2["agent_steps"] > meta["agent_steps"]
     assert json.loads((run / "progress.json").read_text())["iterations"] == 2
+    # the evaluation alone again, from the command line
+    from train.rllib import main
+
+    (run / "metadata.json").write_text(json.dumps({k: v for k, v in meta2.items() if not k.startswith("evaluation")}))
+    main(["--config", "train/configs/multiagent_close_quarters_rllib_ppo.toml", "--run-dir", str(run), "--evaluate-only",
+          *[x for s in sets for x in ("--set", s)]])
+    again = json.loads((run / "metadata.json").read_text())
+    assert again["evaluation"]["episodes"] == 3 and again["evaluation_heldout"]["heldout"] is True
+    assert again["agent_steps"] == meta2["agent_steps"]  # the training's record kept
     # negative control: with a learning rate, one iteration moves the residual off 0
     other = train(load("train/configs/multiagent_close_quarters_rllib_ppo.toml", [*sets, "lr=1e-3", "eval_episodes=0"]),
                   tmp_path / "other")

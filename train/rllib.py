@@ -211,11 +211,16 @@ def train(cfg: RLlibConfig, run: Path, address: str | None = None, resume: bool 
             "wall_clock_s": wall, "agent_steps_per_s": agent_steps / wall if wall > 0 and not done else None,
             "resumed_from_iteration": done, "hardware": hardware(), "address": address,
             "command": " ".join(argv or [])}
+    _write_json(run / "metadata.json", meta)  # the training's record first: an evaluation failure loses nothing
     if cfg.eval_episodes > 0:
-        meta["evaluation"] = evaluate(run, cfg)
-        meta["evaluation_heldout"] = evaluate(run, cfg, heldout=True)
-    _write_json(run / "metadata.json", meta)
+        meta.update(evaluations(run, cfg))
+        _write_json(run / "metadata.json", meta)
     return meta
+
+
+def evaluations(run: Path, cfg: RLlibConfig) -> dict:
+    """The run's evaluation on its task's training conditions and held-out condition (metadata keys)."""
+    return {"evaluation": evaluate(run, cfg), "evaluation_heldout": evaluate(run, cfg, heldout=True)}
 
 
 def evaluate(run: Path, cfg: RLlibConfig, episodes: int | None = None, seed: int = EVAL_SEED,
@@ -241,15 +246,26 @@ def main(argv: list[str] | None = None) -> Path:
     ap.add_argument("--address", help="an existing Ray cluster (default: start Ray on this machine)")
     ap.add_argument("--run-dir", help="output directory (default runs/<config name>/seed_<seed>)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    ap.add_argument("--evaluate-only", action="store_true",
+                    help="evaluate the finished run in --run-dir again (its metadata's evaluation keys), no training")
     args = ap.parse_args(argv)
     try:
         cfg = load(args.config, args.overrides)
         name = Path(args.config).stem if args.config else "rllib_ppo"
         run = Path(args.run_dir) if args.run_dir else REPO / "runs" / name / f"seed_{cfg.seed}"
-        meta = train(cfg, run, args.address, args.resume, ["python -m train.rllib", *(argv or sys.argv[1:])])
+        if args.evaluate_only:
+            if not (run / "metadata.json").is_file():
+                raise ValueError(f"--evaluate-only: {str(run)!r} holds no finished run (no metadata.json)")
+            meta = json.loads((run / "metadata.json").read_text())
+            meta.update(evaluations(run, cfg))
+            from .common import _write_json
+
+            _write_json(run / "metadata.json", meta)
+        else:
+            meta = train(cfg, run, args.address, args.resume, ["python -m train.rllib", *(argv or sys.argv[1:])])
     except ValueError as err:
         ap.exit(2, f"error: {err}\n")
-    rate = meta["agent_steps_per_s"]
+    rate = meta.get("agent_steps_per_s")
     print(f"{meta['iterations']} iterations, {meta['agent_steps']} agent-steps in {meta['wall_clock_s']:.0f} s"
           + (f" ({rate:.0f} agent-steps/s)" if rate else "") + f"; checkpoint {run / 'checkpoint'}")
     if "evaluation" in meta:

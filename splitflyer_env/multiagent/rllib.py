@@ -62,7 +62,7 @@ class RLlibPolicy:
         import torch
         from ray.rllib.core.rl_module.rl_module import RLModule
 
-        path = Path(checkpoint) / "learner_group" / "learner" / "rl_module" / POLICY_ID
+        path = (Path(checkpoint) / "learner_group" / "learner" / "rl_module" / POLICY_ID).resolve()  # RLlib wants a URI
         if not path.is_dir():
             raise ValueError(f"{str(checkpoint)!r} is not an RLlib checkpoint of python -m train.rllib (no {path})")
         self.module = RLModule.from_checkpoint(path)
