@@ -286,3 +286,22 @@ def test_task_envs_pass_the_pettingzoo_api_test(task):
     from pettingzoo.test import parallel_api_test
 
     parallel_api_test(splitflyer_v0.parallel_env(task=task, action_type="residual", max_episode_steps=120), num_cycles=150)
+
+
+@pytest.mark.parametrize("action_type", ["residual", "thrust_torque"])
+def test_a_module_spun_backwards_ends_by_the_task_not_by_an_exception(action_type):
+    # a valid reset option spins both modules at +30 rad/s: the CCW one against its delta. The boards'
+    # wrong-module check (a configuration error on a bench) raised inside env.step here.
+    env = splitflyer_v0.parallel_env(split="start_split", action_type=action_type, episode_length=3.0)
+    obs, _ = env.reset(seed=0, options={"yaw_rate": 30.0})
+    policy = splitflyer_v0.BaselinePolicy(env)
+    policy.reset()
+    ended = {}
+    while env.agents:
+        act = policy(obs) if action_type == "thrust_torque" else {a: np.zeros(3, np.float32) for a in env.agents}
+        assert set(act) == set(env.agents)  # the policy acts for the live agents only (the ended one has an obs)
+        obs, _, term, trunc, _ = env.step(act)
+        ended.update({a: "terminated" for a, t in term.items() if t})
+        ended.update({a: "truncated" for a, t in trunc.items() if t})
+    assert ended["bicopter_ccw"] == "terminated"  # it cannot fly its law spinning the wrong way ...
+    assert ended["bicopter_cw"] == "truncated"  # ... and its partner flies on

@@ -32,6 +32,8 @@ Action types:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..controllers.mode import BICOPTER
@@ -54,8 +56,10 @@ class BaselinePolicy:
         p = cfg.params
         self.params = p
         self.layout = core.layout  # the observation's named slots (splitflyer_env.task.observation)
+        # no wrong-module check, as the env's own baseline: a module spun backwards is a physical outcome
         self.software = {a: ModuleFlightSoftware((p.cw, p.ccw)[i % 2], 1, quad_params=p,
-                                                 control_hz=cfg.rates.control_hz, onboard_hz=cfg.rates.onboard_hz)
+                                                 control_hz=cfg.rates.control_hz, onboard_hz=cfg.rates.onboard_hz,
+                                                 spin_check_rate=math.inf)
                          for i, a in enumerate(self.agents)}
         self.rest = (core.rest_quad, core.rest_module)
         self.reset()
@@ -68,7 +72,11 @@ class BaselinePolicy:
         self.split = {a: False for a in self.agents}
 
     def __call__(self, observations: dict) -> dict:
-        return {a: self.act(a, o) for a, o in observations.items()}
+        """Actions of the live agents among ``observations`` (an agent that has just ended still has its
+        final observation but gets no action, as the env accepts none): ``env.step(policy(obs))``."""
+        done = self.core.done.reshape(-1)  # (R, 2) robot-major, the agents' order
+        index = {a: i for i, a in enumerate(self.agents)}
+        return {a: self.act(a, o) for a, o in observations.items() if not done[index[a]]}
 
     def act(self, agent: str, obs) -> np.ndarray:
         """The action of ``agent`` from its observation ``obs``."""

@@ -394,9 +394,12 @@ class MultiAgentTaskCore:
         self.mixer = np.linalg.inv(allocation_matrix(p))  # (T, Mx, My, Mz) -> 4 motors
         # ---------------------------------------------------------------- baseline (residual)
         bic_gains, quad_gains = cfg.baseline_gains
+        # no wrong-module check (as the single-agent residual baseline): a module spun backwards (a reset
+        # yaw_rate, a collision, a residual) is a physical outcome the task's terms end, not a miswired board
         self.software = tuple(ModuleFlightSoftware(m, R, quad_params=p, control_hz=cfg.rates.control_hz,
                                                    onboard_hz=cfg.rates.onboard_hz, bicopter_gains=bic_gains,
-                                                   quad_gains=quad_gains) for m in self.modules)
+                                                   quad_gains=quad_gains, spin_check_rate=math.inf)
+                              for m in self.modules)
         # the compiled on-board period's board maps (see _act_residual); scratch, not state
         self._quad_boards = _default_map(R, N_MODULES)  # quadcopter board k runs software k on robot r
         w = np.arange(N_MODULES * R, dtype=np.int64)
