@@ -40,20 +40,22 @@ def test_row_stats_point_iqm_and_intervals():
 
 
 def _stats(base, tuned, learned: dict):
-    def st(p, lo, hi):
-        return {"success": (p, lo, hi)}
+    def st(p, lo, hi, runs=5):
+        return {"success": (p, lo, hi), "runs": runs}
 
-    rows = {BASE: st(base, base, base), TUNED: st(tuned, tuned, tuned), **{k: st(*v) for k, v in learned.items()}}
+    rows = {BASE: st(base, base, base, 1), TUNED: st(tuned, tuned, tuned, 1), **{k: st(*v) for k, v in learned.items()}}
     return {"training conditions": rows, "held-out": rows}
 
 
 def test_targets_need_intervals_apart_and_list_every_row_below():
     t = M.targets({
-        "a": _stats(0.5, 0.7, {"ppo": (0.8, 0.6, 0.9), "mappo": (0.6, 0.4, 0.8)}),
+        "a": _stats(0.5, 0.7, {"ppo": (0.8, 0.6, 0.9), "mappo": (0.6, 0.4, 0.8), "one seed": (0.9, 0.9, 0.9, 1)}),
         "b": _stats(0.5, 0.7, {"ppo": (0.8, 0.45, 0.95)}),  # better point, interval not apart
         "c": _stats(0.5, 0.4, {"ppo": (0.3, 0.2, 0.4), "mappo": (0.45, 0.3, 0.6)}),
-    })
+    }, min_runs=5)
+    # a one-seed row (a point interval over seeds) is never the best row
     assert t["a"]["best"] == "ppo" and t["a"]["beats_baseline"] and not t["a"]["beats_tuned"]
+    assert t["a"]["not_eligible"] == ["one seed"]
     assert t["a"]["below"] == []
     assert t["b"]["best"] == "ppo" and not t["b"]["beats_baseline"]
     assert not t["c"]["beats_baseline"]

@@ -158,17 +158,20 @@ def row_stats(results: list[dict], reps: int) -> dict:
     return out
 
 
-def targets(stats: dict) -> dict:
+def targets(stats: dict, min_runs: int = 1) -> dict:
     """Per task, from ``stats[task][condition][row]``: the best learned row (by success, training
-    conditions) and whether its interval is above the baseline's rate (and the tuned baseline's); every
-    learned row below the baseline anywhere (point below; "apart" if its interval's top is below)."""
+    conditions, among rows of at least ``min_runs`` training seeds: a single seed's interval over
+    seeds is a point) and whether its interval is above the baseline's rate (and the tuned
+    baseline's); every learned row below the baseline anywhere (point below; "apart" if its
+    interval's top is below)."""
     out = {}
     for task, conds in stats.items():
         tr = conds["training conditions"]
         base = tr["baseline (residual 0)"]["success"][0]
         tuned = tr.get("tuned baseline (Optuna, same budget)", {}).get("success", (float("nan"),))[0]
         learned = {k: v for k, v in tr.items() if k not in ("baseline (residual 0)", "tuned baseline (Optuna, same budget)")}
-        best = max(learned, key=lambda k: learned[k]["success"][0]) if learned else None
+        eligible = {k: v for k, v in learned.items() if v["runs"] >= min_runs}
+        best = max(eligible, key=lambda k: eligible[k]["success"][0]) if eligible else None
         below = []
         for cond, rows in conds.items():
             b = rows["baseline (residual 0)"]["success"][0]
@@ -179,7 +182,7 @@ def targets(stats: dict) -> dict:
                      "best_success": learned[best]["success"] if best else None,
                      "beats_baseline": bool(best and learned[best]["success"][1] > base),
                      "beats_tuned": bool(best and learned[best]["success"][1] > tuned),
-                     "below": below}
+                     "below": below, "not_eligible": sorted(set(learned) - set(eligible)), "min_runs": min_runs}
     return out
 
 
@@ -296,6 +299,9 @@ def task_section(task: str, rows: list[Row], stats: dict, tgt: dict, video: str 
                      f"{'above' if t['beats_baseline'] else 'not above'} the baseline's {100 * t['baseline']:.0f} % "
                      f"(interval low end {100 * lo:.0f} %), {'above' if t['beats_tuned'] else 'not above'} the tuned "
                      f"baseline's {100 * t['tuned']:.0f} %.")
+        if t["not_eligible"]:
+            lines.append(f"Not eligible as the best row (fewer than {t['min_runs']} training seeds; its interval, over "
+                         f"seeds, is a point): {', '.join(t['not_eligible'])}.")
         if t["below"]:
             lines.append("Learned rows below the baseline's success rate: " + "; ".join(
                 f"{k} ({c}): {100 * v[0]:.0f} % against {100 * b:.0f} %{' (intervals apart)' if apart else ''}"
@@ -350,7 +356,7 @@ def main(argv: list[str] | None = None) -> Path:
                        for cond in ("training conditions", "held-out")}
         print(f"{task}: " + ", ".join(f"{k} {100 * v['success'][0]:.0f} %"
                                       for k, v in stats[task]["training conditions"].items()), flush=True)
-    tgt = targets(stats)
+    tgt = targets(stats, min_runs=args.seeds)
     for task in args.tasks:
         task_figure(task, stats[task], out / f"ma_{task}.png")
         video = None
