@@ -31,6 +31,7 @@ import json
 import os
 import platform
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -206,7 +207,7 @@ def task_figure(task: str, stats: dict, path: Path) -> None:
             ax[i].bar(x, vals[:, 0] * scale, w, yerr=err, capsize=2, label=cond)
     for i, label in enumerate(("success rate (%)", "h-RMS after the split, IQM (m)")):
         ax[i].set_xticks(np.arange(len(names)))
-        ax[i].set_xticklabels([n.replace(", ", ",\n").replace(" (", "\n(") for n in names], fontsize=7)
+        ax[i].set_xticklabels([textwrap.fill(n, 16) for n in names], fontsize=7)
         ax[i].set_ylabel(label)
     ax[0].legend(fontsize=8)
     fig.suptitle(f"{TASKS[task].title} (`{task}`): every row, 95 % intervals")
@@ -326,8 +327,10 @@ def throughput_lines(all_rows: dict) -> list[str]:
     for name, (steps, walls) in agg.items():
         rate = np.array(steps, float) / np.array(walls, float)
         lines.append(f"| {name} | {len(steps)} | {int(np.mean(steps)):,} | {np.nanmean(walls):.0f} | {np.nanmean(rate):,.0f} |")
-    lines += ["", "SB3 runs trained two at a time on the 2 cores (one torch and numba thread each, `python -m "
-              "train.sweep`); the RLlib run alone, with one env runner.", ""]
+    lines += ["", "Wall-clocks as recorded on a shared machine: the SB3 runs trained two at a time on the 2 cores (one "
+              "torch and numba thread each, `python -m train.sweep`), the RLlib run (one env runner) beside them and "
+              "other jobs; quiet figures come from `python -m train.throughput` and a short `python -m train.rllib` "
+              "run on an otherwise idle machine.", ""]
     return lines
 
 
