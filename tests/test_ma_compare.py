@@ -3,6 +3,7 @@ given numbers, and a smoke run on tiny trained models that writes every part of 
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -64,7 +65,7 @@ def test_targets_need_intervals_apart_and_list_every_row_below():
                      ("training conditions", "mappo"): False, ("held-out", "mappo"): False}
 
 
-def test_ma_compare_smoke_writes_every_part(tmp_path):
+def test_ma_compare_smoke_writes_every_part(tmp_path, monkeypatch):
     from train.common import train
     from train.config import load
 
@@ -79,14 +80,25 @@ def test_ma_compare_smoke_writes_every_part(tmp_path):
         train(cfg, models / f"multiagent_{task}_{suffix}" / "seed_0")
     out = tmp_path / "report"
     path = M.main(["--models", str(models), "--out", str(out), "--tasks", task, "--episodes", "2", "--seeds", "1",
-                   "--reps", "20"])
+                   "--reps", "20", "--no-video"])
     text = path.read_text()
     for row in (BASE, TUNED, "shared residual PPO", "MAPPO (central critic), tuned + envelope"):
         assert f"| {row} |" in text
     assert "**training conditions**" in text and "**held-out**" in text and "## Targets" in text
     assert "agent-steps / s" in text
     assert (out / f"ma_{task}.png").stat().st_size > 10_000
+    assert not (out / f"ma_{task}.gif").exists()
+    # the GIF: the baseline beside a learned row, on a 2-s version of the task (20 control periods per frame)
     from PIL import Image
 
-    gif = Image.open(out / f"ma_{task}.gif")
-    assert gif.n_frames > 50 and gif.size[0] == 2 * gif.size[1]  # the baseline beside the best row
+    from splitflyer_env.multiagent import tasks as T
+
+    short = dataclasses.replace(T.TASKS[task], env_kwargs={**T.TASKS[task].env_kwargs, "episode_length": 4.0})
+    monkeypatch.setitem(T.TASKS, task, short)
+    run = models / f"multiagent_{task}_ppo" / "seed_0"
+    caption = M.task_video(task, ("shared residual PPO", run), np.array([True, False]), np.array([True, True]),
+                           out / "v.gif", every=20, size=(120, 120))
+    gif = Image.open(out / "v.gif")
+    assert gif.n_frames == 21 and gif.size == (240, 120)  # 400 steps / 20 + the first frame; side by side
+    assert "arena seed 1000000001, the first evaluation arena where the two rows' outcomes differ" in caption
+    assert caption.startswith("Left: the baseline (fails); right: shared residual PPO")
