@@ -448,6 +448,20 @@ def path_offsets(kind: str, radius: float, speed: float, t, mirror_x: bool = Fal
     return out
 
 
+# the reach of each path shape in units of its radius, (x, y) low and high (c(theta) - c(0) of the shapes above)
+_PATH_REACH = {"hover": ((0, 0), (0, 0)), "circle": ((-2, -1), (0, 1)), "line": ((-1, 0), (1, 0)),
+               "figure8": ((-1, -0.5), (1, 0.5))}
+
+
+def path_box(kind: str, radius: float, mirror_x: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) corners of the box a :func:`path_offsets` path of ``kind`` and ``radius`` stays in."""
+    lo, hi = _PATH_REACH[kind]
+    lo, hi = np.array([*lo, 0.0]) * radius, np.array([*hi, 0.0]) * radius
+    if mirror_x:
+        lo[0], hi[0] = -hi[0], -lo[0]
+    return lo, hi
+
+
 # --------------------------------------------------------------------------- registry
 TRAJECTORY_NAMES = (
     "hover",
@@ -488,6 +502,7 @@ __all__ = [
     "TRAJECTORY_NAMES",
     "make_trajectory",
     "path_offsets",
+    "path_box",
     "PATH_SHAPES",
     "ARENA_HALF_EXTENT",
     "ARENA_HEIGHT",

@@ -15,7 +15,7 @@ from splitflyer_env.controllers.bicopter import BicopterGains
 from splitflyer_env.multiagent import tasks as T
 from splitflyer_env.multiagent.core import MIDAIR_MOVE, MIDAIR_SETTLE, make_multiagent_config
 from splitflyer_env.multiagent.vector import SplitFlyerMultiAgentVectorEnv
-from splitflyer_env.trajectories import path_offsets
+from splitflyer_env.trajectories import path_box, path_offsets
 
 
 def _refs(steps, **kwargs):
@@ -45,6 +45,13 @@ def test_path_offsets_are_consistent_and_start_at_rest(kind):
     assert np.array_equal(m[:, [0, 3, 6]], -o[:, [0, 3, 6]]) and np.array_equal(m[:, [1, 4, 7]], o[:, [1, 4, 7]])
     with pytest.raises(ValueError, match="unknown path 'spiral'"):
         path_offsets("spiral", 0.3, 0.4, t)
+    # the box the layout check and the renderer use: the path stays inside it and reaches its corners
+    long = np.arange(0.0, 40.0, 1e-3)
+    for mirror in (False, True):
+        p = path_offsets(kind, 0.3, 0.4, long, mirror_x=mirror)[:, 0:2]
+        lo, hi = path_box(kind, 0.3, mirror)
+        assert np.all(p >= lo[:2] - 1e-12) and np.all(p <= hi[:2] + 1e-12)
+        assert np.allclose(p.min(axis=0), lo[:2], atol=1e-5) and np.allclose(p.max(axis=0), hi[:2], atol=1e-5)
 
 
 def test_robot_path_moves_every_reference_by_the_path():

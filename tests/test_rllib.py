@@ -78,7 +78,7 @@ def test_train_one_iteration_checkpoint_resume_and_evaluate(tmp_path):
     # resume: one more iteration from the checkpoint
     with pytest.raises(ValueError, match="finished run"):
         train(cfg, run)
-    with pytest.raises(ValueError, match=r"differs from the run's in \['lr'\]"):
+    with pytest.raises(ValueError, match=r"another config; differences \(saved -> given\):\n  lr: 0.0 -> 0.001$"):
         train(load("train/configs/multiagent_close_quarters_rllib_ppo.toml", [*sets, "lr=1e-3"]), run, resume=True)
     meta2 = train(load("train/configs/multiagent_close_quarters_rllib_ppo.toml", [*sets, "iterations=2"]), run,
                   resume=True)

@@ -17,6 +17,7 @@ wall-clock over all sessions), ``rollout/ep_rew_mean`` and ``rollout/ep_pos_rms`
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -256,8 +257,9 @@ def _latest_checkpoint(run: Path) -> tuple[Path | None, Path | None, int]:
     return best, (vn if vn.exists() else None), steps
 
 
-def check_resume(run: Path, cfg: TrainConfig) -> dict:
-    """The saved config of ``run`` (a dict); ``ValueError`` listing the differences if it is not ``cfg``."""
+def check_resume(run: Path, cfg, resumable: tuple = RESUMABLE) -> dict:
+    """The saved config of ``run`` (a dict); ``ValueError`` listing the differences if it is not ``cfg``
+    (a config dataclass; the ``resumable`` keys may change)."""
     path = run / "config.json"
     if not path.is_file():
         raise ValueError(f"--resume: {str(run)!r} holds no run (no config.json)")
@@ -265,8 +267,8 @@ def check_resume(run: Path, cfg: TrainConfig) -> dict:
         saved = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ValueError(f"--resume: {str(path)!r} is corrupt: {err}") from None
-    want = cfg.to_dict()
-    strip = lambda d: {k: v for k, v in d.items() if k not in RESUMABLE}  # noqa: E731
+    want = json.loads(json.dumps(dataclasses.asdict(cfg), default=str))  # as _write_json saved it
+    strip = lambda d: {k: v for k, v in d.items() if k not in resumable}  # noqa: E731
     changes = diff(strip(saved), strip(want))
     if changes:
         raise ValueError(f"--resume: run dir {str(run)!r} was trained with another config; differences "

@@ -42,7 +42,7 @@ from splitflyer_env.bench import cpu_model
 from splitflyer_env.multiagent.tasks import TASK_NAMES, TASKS, evaluate_task, task_table
 
 from .common import REPO, TrainedPolicy, _git_commit, env_kwargs
-from .compare import EVAL_SEED
+from .compare import EVAL_SEED, _seed_dirs, _trim_mean
 
 ACTION_TYPE = "residual_acceleration"  # every row flies this action type (residual 0: the baseline)
 LEARNED = (  # (row, config suffix)
@@ -63,16 +63,9 @@ class Row:
     note: str = ""
 
 
-def _seed_dirs(models: Path, config: str, seeds: int) -> list[Path]:
-    d = models / config
-    runs = sorted((p for p in d.glob("seed_*") if (p / "model.zip").is_file()), key=lambda p: int(p.name[5:]))
-    return runs[:seeds]
-
-
-def _flown_kwargs(run: Path) -> dict:
+def _flown_kwargs(pol: TrainedPolicy) -> dict:
     """The env arguments a trained run flies with (its config's, the tuned gains loaded), task removed."""
-    pol_cfg = TrainedPolicy(run).config
-    kw = env_kwargs(pol_cfg)
+    kw = env_kwargs(pol.config)
     kw.pop("task", None)
     return kw
 
@@ -91,13 +84,13 @@ def evaluate_rows(task: str, models: Path, seeds: int, episodes: int) -> list[Ro
     if gains is None:
         rows.pop(1)
     for name, suffix in LEARNED:
-        runs = _seed_dirs(models, f"multiagent_{task}_{suffix}", seeds)
-        if not runs:
-            continue
+        if not (models / f"multiagent_{task}_{suffix}").is_dir():
+            continue  # a row not trained for this task
+        runs = _seed_dirs(models, f"multiagent_{task}_{suffix}", seeds)  # all of them, or a clear error
         row = Row(name, True)
         for run in runs:
             pol = TrainedPolicy(run)
-            kw = _flown_kwargs(run)
+            kw = _flown_kwargs(pol)
             for cond, held in (("training conditions", False), ("held-out", True)):
                 row.results.setdefault(cond, []).append(evaluate_task(task, pol, episodes, EVAL_SEED, held, **kw))
             row.train_steps.append(pol.metadata.get("num_timesteps", 0))
@@ -123,12 +116,6 @@ def evaluate_rows(task: str, models: Path, seeds: int, episodes: int) -> list[Ro
 
 
 # --------------------------------------------------------------------------- statistics
-def _iqm(x: np.ndarray) -> float:
-    f = np.sort(x[np.isfinite(x)])
-    k = int(0.25 * f.size)
-    return float(f[k:f.size - k].mean()) if f.size else float("nan")
-
-
 def row_stats(results: list[dict], reps: int) -> dict:
     """Point and 95 % stratified-bootstrap interval of success (mean) and h-RMS (IQM), and summaries."""
     succ = np.stack([r["success"].astype(float) for r in results])  # (runs, arenas)
@@ -138,7 +125,8 @@ def row_stats(results: list[dict], reps: int) -> dict:
     idx = rng.randint(0, n, size=(reps, n, T))
     cols = np.arange(T)[None, None, :]
     boot_s = succ[idx, cols].mean(axis=(1, 2))
-    boot_h = np.array([_iqm(h[idx[b], cols[0]]) for b in range(reps)]) if np.isfinite(h).any() else np.full(reps, np.nan)
+    boot_h = (np.array([float(_trim_mean(h[idx[b], cols[0]])) for b in range(reps)]) if np.isfinite(h).any()
+              else np.full(reps, np.nan))
     reasons: dict = {}
     for r in results:
         for k, v in r["failure_reasons"].items():
@@ -147,7 +135,7 @@ def row_stats(results: list[dict], reps: int) -> dict:
     sep = np.concatenate([np.ravel(r["min_separation"]) for r in results]) if "min_separation" in results[0] else np.array([])
     dock = np.concatenate([np.ravel(r["dock_time"]) for r in results]) if "dock_time" in results[0] else np.array([])
     out = {"success": (float(succ.mean()), *map(float, np.percentile(boot_s, [2.5, 97.5]))),
-           "h_rms": (_iqm(h), *map(float, np.nanpercentile(boot_h, [2.5, 97.5]))) if np.isfinite(boot_h).any()
+           "h_rms": (float(_trim_mean(h)), *map(float, np.nanpercentile(boot_h, [2.5, 97.5]))) if np.isfinite(boot_h).any()
            else (float("nan"),) * 3,
            "runs": n, "arenas": T, "failures": reasons,
            "collision_rate": reasons.get("collision", 0) / (n * T),
@@ -250,7 +238,8 @@ def task_video(task: str, best: tuple[str, Path], base_success: np.ndarray, best
     j = int(differ[0]) if differ.size else 0
     seed = EVAL_SEED + j
     left = _frames(task, None, {"action_type": ACTION_TYPE}, seed, every, size)
-    right = _frames(task, TrainedPolicy(run), _flown_kwargs(run), seed, every, size)
+    pol = TrainedPolicy(run)
+    right = _frames(task, pol, _flown_kwargs(pol), seed, every, size)
     n = max(len(left), len(right))
     pad = lambda fr: fr + [fr[-1]] * (n - len(fr))  # noqa: E731 - hold the last frame of the shorter episode
     imgs = [Image.fromarray(np.concatenate([a, b], axis=1)) for a, b in zip(pad(left), pad(right))]

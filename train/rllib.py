@@ -32,6 +32,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 EVAL_SEED = 1_000_000_000  # evaluation arenas (as train.compare): disjoint from training seeds
+RESUMABLE = ("iterations", "eval_episodes")  # what --resume may change: the run's length and its evaluation
 
 
 @dataclass
@@ -162,21 +163,14 @@ def train(cfg: RLlibConfig, run: Path, address: str | None = None, resume: bool 
     """Train (see the module docstring); returns the metadata written to ``run/metadata.json``."""
     import ray
 
-    from .common import _write_json, hardware
+    from .common import _write_json, check_resume, hardware
 
     run = Path(run)
     ckpt = run / "checkpoint"
     if run.exists() and (run / "metadata.json").exists() and not resume:
         raise ValueError(f"{str(run)!r} holds a finished run; pass --resume or another --run-dir (nothing overwritten)")
     if resume and (run / "config.json").is_file():
-        # a resumed run continues the same run: only its length (and its evaluation) may change
-        old = json.loads((run / "config.json").read_text())
-        new = json.loads(json.dumps(dataclasses.asdict(cfg)))
-        changed = [k for k in sorted(set(old) | set(new)) if k not in ("iterations", "eval_episodes")
-                   and old.get(k) != new.get(k)]
-        if changed:
-            raise ValueError(f"--resume: the config differs from the run's in {changed} (only iterations and "
-                             "eval_episodes may change)")
+        check_resume(run, cfg, RESUMABLE)  # a resumed run continues the same run: only its length may change
     run.mkdir(parents=True, exist_ok=True)
     _write_json(run / "config.json", dataclasses.asdict(cfg))
     pythonpath = os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)

@@ -11,11 +11,11 @@ import os
 import numpy as np
 
 from .. import splitflyer_v0
+from ..multiagent.tasks import FAILURES, tally_failures
 from ..multiagent.vector import SplitFlyerMultiAgentVectorEnv
 from ..params import PhysicsModel
 
 AIRBORNE = 0.1  # m: a bicopter counts as airborne above this CoM height (resting height 2 cm)
-FAILURES = ("crashed", "out_of_arena", "flipped", "collision", "nonfinite")
 
 
 def _zeros(env):
@@ -56,15 +56,6 @@ def sequential_through_env(seed: int = 0) -> dict:
         best = max(best, run)
     log["airborne_together_s"] = best * log["dt"]
     return log
-
-
-def tally_failures(reasons: dict, info: dict, arenas: np.ndarray) -> None:
-    """Add to ``reasons`` one count per flag of :data:`FAILURES` that any agent of the ``arenas``
-    (W,) bool mask raised in this step's ``info`` (W, A) arrays."""
-    for w in np.flatnonzero(arenas):
-        for key in FAILURES:
-            if info[key][w].any():
-                reasons[key] = reasons.get(key, 0) + 1
 
 
 def midair_success(num_episodes: int = 100, seed: int = 0, domain_randomization=True, policy=None, **kwargs) -> dict:

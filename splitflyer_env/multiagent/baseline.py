@@ -53,6 +53,7 @@ class BaselinePolicy:
         self.cfg = cfg = core.cfg
         self.core = core
         self.agents = list(env.possible_agents)
+        self._index = {a: i for i, a in enumerate(self.agents)}  # the agent's slot in core.done (robot-major)
         p = cfg.params
         self.params = p
         self.layout = core.layout  # the observation's named slots (splitflyer_env.task.observation)
@@ -74,9 +75,8 @@ class BaselinePolicy:
     def __call__(self, observations: dict) -> dict:
         """Actions of the live agents among ``observations`` (an agent that has just ended still has its
         final observation but gets no action, as the env accepts none): ``env.step(policy(obs))``."""
-        done = self.core.done.reshape(-1)  # (R, 2) robot-major, the agents' order
-        index = {a: i for i, a in enumerate(self.agents)}
-        return {a: self.act(a, o) for a, o in observations.items() if not done[index[a]]}
+        done = self.core.done.reshape(-1)
+        return {a: self.act(a, o) for a, o in observations.items() if not done[self._index[a]]}
 
     def act(self, agent: str, obs) -> np.ndarray:
         """The action of ``agent`` from its observation ``obs``."""

@@ -41,7 +41,7 @@ from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
 from ..task.weather import Weather
-from ..trajectories import PATH_SHAPES, PhasedTrajectory, path_offsets
+from ..trajectories import PATH_SHAPES, PhasedTrajectory, path_box, path_offsets
 from ..world import N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
 
@@ -247,16 +247,6 @@ def _parse_baseline_gains(value, action_type) -> tuple:
     return (bic[0] if bic else None, quad[0] if quad else None)
 
 
-def _path_box(kind: str, radius: float, mirror_x: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """The (lo, hi) offsets a :func:`~splitflyer_env.trajectories.path_offsets` path can reach."""
-    lo, hi = {"hover": ((0, 0), (0, 0)), "circle": ((-2, -1), (0, 1)), "line": ((-1, 0), (1, 0)),
-              "figure8": ((-1, -0.5), (1, 0.5))}[kind]
-    lo, hi = np.array([*lo, 0.0]) * radius, np.array([*hi, 0.0]) * radius
-    if mirror_x:
-        lo[0], hi[0] = -hi[0], -lo[0]
-    return lo, hi
-
-
 START_SPREAD = 0.1  # m, the robots' and modules' start positions: reference + U(-0.1, 0.1) per axis (reset_worlds)
 
 
@@ -296,9 +286,9 @@ def _check_layout(params, split, num_robots, hp, separation, robot_spacing, aren
     if goal_layout == "swap":
         lane = 0.5 * (num_robots - 1) * lane_spacing
         lo, hi = lo - [0.0, 0.0, lane], hi + [0.0, 0.0, lane]
-    plo, phi = _path_box(robot_path, path_radius)
-    mlo = np.minimum(*(_path_box(module_path, path_radius, m)[0] for m in (False, True)))
-    mhi = np.maximum(*(_path_box(module_path, path_radius, m)[1] for m in (False, True)))
+    plo, phi = path_box(robot_path, path_radius)
+    mlo = np.minimum(*(path_box(module_path, path_radius, m)[0] for m in (False, True)))
+    mhi = np.maximum(*(path_box(module_path, path_radius, m)[1] for m in (False, True)))
     lo, hi = lo + plo + mlo, hi + phi + mhi
     lo, hi = lo - START_SPREAD, hi + START_SPREAD
     if split == "ground":
@@ -565,9 +555,9 @@ class MultiAgentTaskCore:
         and their modules' own points, with the reach of the robot and module paths."""
         cfg = self.cfg
         robots = np.asarray(robots, dtype=np.int64)
-        plo, phi = _path_box(cfg.robot_path, cfg.path_radius) if cfg.split != "ground" else (0.0, 0.0)
+        plo, phi = path_box(cfg.robot_path, cfg.path_radius) if cfg.split != "ground" else (0.0, 0.0)
         goals = self.goal[robots]  # (n, 2, 3)
-        m = [_path_box(cfg.module_path, cfg.path_radius, k == 1) for k in range(N_MODULES)]
+        m = [path_box(cfg.module_path, cfg.path_radius, k == 1) for k in range(N_MODULES)]
         lo = np.minimum(self.hover[robots].min(axis=0), np.min([goals[:, k].min(axis=0) + m[k][0] for k in range(2)], 0))
         hi = np.maximum(self.hover[robots].max(axis=0), np.max([goals[:, k].max(axis=0) + m[k][1] for k in range(2)], 0))
         return lo + plo, hi + phi

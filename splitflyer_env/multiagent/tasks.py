@@ -142,6 +142,15 @@ def task_table() -> str:
     return "\n".join(rows)
 
 
+def tally_failures(reasons: dict, info: dict, arenas: np.ndarray) -> None:
+    """Add to ``reasons`` one count per flag of :data:`FAILURES` that any agent of the ``arenas``
+    (W,) bool mask raised in this step's ``info`` (W, A) arrays."""
+    for w in np.flatnonzero(arenas):
+        for key in FAILURES:
+            if info[key][w].any():
+                reasons[key] = reasons.get(key, 0) + 1
+
+
 def _min_clearance(p: np.ndarray, half: np.ndarray, present: np.ndarray, radius: float) -> np.ndarray:
     """(W,) the smallest clearance between two present bodies of each arena (``p`` (W, B, 3), half-heights
     ``half`` (W, B), cylinder ``radius``): max(horizontal gap, vertical gap), <= 0 overlapping; inf if < 2."""
@@ -213,11 +222,7 @@ def evaluate_task(task, policy=None, episodes: int = 50, seed: int = 0, heldout:
             min_sep = np.where(after, np.minimum(min_sep, d), min_sep)
         new_fail = term.any(axis=1) & ~failed
         if new_fail.any():
-            flags = core.terms
-            for w in np.flatnonzero(new_fail):
-                for key in FAILURES:
-                    if flags[key].reshape(W, A)[w].any():
-                        reasons[key] = reasons.get(key, 0) + 1
+            tally_failures(reasons, {k: v.reshape(W, A) for k, v in core.terms.items()}, new_fail)
         failed |= new_fail
         core.sense()
     h_rms = np.where(n_sq > 0, np.sqrt(sq_sum / np.maximum(n_sq, 1)), np.nan)
@@ -239,4 +244,4 @@ def evaluate_task(task, policy=None, episodes: int = 50, seed: int = 0, heldout:
 
 
 __all__ = ["MultiAgentTask", "TASKS", "TASK_NAMES", "get_task", "task_env_kwargs", "evaluate_task", "task_table",
-           "SETTLE_RADIUS", "SETTLE_DELAY", "SEPARATION_DELAY", "STRESS_RANDOMIZATION"]
+           "SETTLE_RADIUS", "SETTLE_DELAY", "SEPARATION_DELAY", "STRESS_RANDOMIZATION", "FAILURES", "tally_failures"]
