@@ -1,14 +1,26 @@
 """Benchmark: physics world-steps per second and environment steps per second.
 
-    python -m splitflyer_env.bench [--repeats R] [--no-envs] [--quick] [--only TEXT]
+    python -m splitflyer_env.bench [--repeats R] [--no-envs] [--quick] [--only TEXT] [--train]
+    python -m splitflyer_env.bench --against REV | --against-path DIR [--rounds N] [--no-train] [--json PATH]
 
 Each figure is the best of several repeats (``--repeats``) of a timed loop after a warm-up call
 (numba compiles on first use, about 10 s plus the parallel builds; the cache makes later runs
 start fast). Prints the machine. ``--quick``: tiny sizes and one short repeat, to check that the
 benchmark runs (its figures are not meaningful). ``--only TEXT``: only the env rows whose label
 contains TEXT (e.g. ``--only residual``; the physics rows are skipped then). The ``part`` rows say
-where an env-step's time goes (physics, the control period with the on-board firmware, sensors,
-task, the shell; :func:`splitflyer_env.bench_envs.bench_step_parts`).
+where an env-step's time goes (physics, firmware, sensors, task, the shell;
+:func:`splitflyer_env.bench_envs.bench_step_parts`, and for one multi-agent arena
+:func:`splitflyer_env.multiagent.bench.bench_ma_step_parts`). The ``target`` lines at the end
+give each target of issue 19 with the current tree's figure against the issue's absolute one
+(``--train`` adds end-to-end PPO training on the headline config).
+
+The issue's targets are ratios against 2806791: ``--against REV`` (a revision, checked out as a
+temporary git worktree) or ``--against-path DIR`` (an existing checkout) measures every target
+in both trees, interleaved in fresh processes, and prints one line per target with both rates,
+the ratio, the target and met / not met (:mod:`splitflyer_env.bench_compare`). ``--rounds``
+(default 3) baseline / current pairs per target; ``--no-train`` skips training (the longest
+row); ``--only TEXT`` keeps the targets whose name contains TEXT; ``--json PATH`` saves every
+rate.
 """
 
 from __future__ import annotations
@@ -17,12 +29,14 @@ import argparse
 import contextlib
 import os
 import platform
-import time
+from pathlib import Path
 
 import numpy as np
 
-from .params import BicopterParams, PhysicsModel
-from .sim import Simulator
+from .bench_worker import best_rate, physics_rate
+from .params import PhysicsModel
+
+__all__ = ["best_rate", "bench_physics", "cpu_model", "machine", "main"]
 
 
 def cpu_model() -> str:
@@ -38,23 +52,6 @@ def machine() -> str:
     return f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
 
 
-def best_rate(fn, work_per_call: float, min_time: float = 0.3, repeats: int = 5) -> float:
-    """Best-of-``repeats`` rate (work units per second) of calling ``fn`` for >= ``min_time``."""
-    fn()
-    best = 0.0
-    for _ in range(repeats):
-        calls = 0
-        t0 = time.perf_counter()
-        while True:
-            fn()
-            calls += 1
-            dt = time.perf_counter() - t0
-            if dt >= min_time:
-                break
-        best = max(best, calls * work_per_call / dt)
-    return best
-
-
 QUICK_WORLDS = (1, 64)
 
 
@@ -64,30 +61,72 @@ def bench_physics(worlds=(1, 64, 1024, 4096), substeps: int = 10, repeats: int =
 
     ``physics`` selects the model (default: the paper's); ``label`` prefixes the rows.
     """
-    p = BicopterParams.cw()
     out = []
     for n in worlds:
-        sim = Simulator(p, n, physics=physics)
-        sim.reset(position=(0, 0, 1.0), body_rates=(0, 0, 30.0), thrusts=[p.weight / 2] * 2)
-        cmd = np.full((n, 2), p.weight / 2)
-        rate = best_rate(lambda sim=sim, cmd=cmd: sim.step(cmd, substeps), n * substeps, min_time, repeats)
+        rate = physics_rate(n, substeps, repeats, min_time, physics=physics)
         out.append((f"{label} N={n:5d} world-steps/s", rate))
         if n == 1:
             out.append((f"{label} N=    1 us per control step (10 physics steps)", 1e6 * substeps / rate))
     return out
 
 
-def main(argv=None) -> None:
+def target_lines(rows: list[tuple[str, float]], train_rate: float | None = None, quick: bool = False) -> list[str]:
+    """One line per target of issue 19 from the current tree's ``rows`` (its figure against the
+    issue's absolute one; the issue's ratios need ``--against``)."""
+    from .bench_compare import BASELINE_REV, fmt, targets
+
+    by_label = dict(rows)
+    out = []
+    for t in targets(quick=False):
+        value = train_rate if t.spec["kind"] == "train" else by_label.get(t.row)
+        head = f"target {t.name} {t.unit}"
+        if value is None:
+            why = "--quick" if quick else ("no --train" if t.spec["kind"] == "train" else "row not run")
+            out.append(f"{head}: not measured ({why}); >= {fmt(t.absolute)} and >= {t.ratio:g}x {BASELINE_REV}")
+            continue
+        verdict = "reached" if value >= t.absolute else "not reached"
+        out.append(f"{head}: {fmt(value)}, absolute >= {fmt(t.absolute)} {verdict}; ratio >= {t.ratio:g}x: "
+                   f"--against {BASELINE_REV}")
+    return out
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-envs", action="store_true", help="physics only")
     ap.add_argument("--quick", action="store_true",
                     help="tiny sizes, one short repeat: checks that the benchmark runs (figures not meaningful)")
     ap.add_argument("--only", default=None, metavar="TEXT",
-                    help="only the env and multi-agent rows whose label contains TEXT (no physics rows)")
+                    help="only the env and multi-agent rows whose label contains TEXT (no physics rows); "
+                         "with --against: only the targets whose name contains TEXT")
+    ap.add_argument("--train", action="store_true", help="also time end-to-end PPO training (the headline config)")
+    cmp = ap.add_argument_group("comparison against a baseline (issue 19's ratios)")
+    src = cmp.add_mutually_exclusive_group()
+    src.add_argument("--against", metavar="REV", help="baseline revision (a temporary git worktree), e.g. 2806791")
+    src.add_argument("--against-path", metavar="DIR", help="baseline: an existing checkout")
+    cmp.add_argument("--rounds", type=int, default=3, help="baseline / current pairs per target (default 3)")
+    cmp.add_argument("--no-train", action="store_true", help="skip the training target (the longest row)")
+    cmp.add_argument("--train-config", default=None, metavar="TOML",
+                     help="training config, relative to each tree's root (default: the headline config)")
+    cmp.add_argument("--json", metavar="PATH", help="save every rate, the machine and both revisions")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
+    if args.rounds < 1:
+        ap.error(f"--rounds must be at least 1, got {args.rounds}")
+    from .bench_compare import HEADLINE_CONFIG, BenchError
+
+    args.train_config = args.train_config or HEADLINE_CONFIG
+    if args.against is not None or args.against_path is not None:
+        from . import bench_compare
+
+        try:
+            return bench_compare.main(args)
+        except BenchError as err:
+            ap.error(str(err))
+    compare_only = [name for name in ("rounds", "json", "no_train") if getattr(args, name) != ap.get_default(name)]
+    if compare_only:
+        ap.error(f"--{compare_only[0].replace('_', '-')} needs --against REV or --against-path DIR")
     print(f"machine: {machine()}")
     if args.quick:
         print("--quick: tiny sizes, one short repeat; the figures are not meaningful")
@@ -104,7 +143,7 @@ def main(argv=None) -> None:
         from .bench_envs import CASES, QUICK_CASES, bench_envs
         from .multiagent.bench import CASES as MA_CASES
         from .multiagent.bench import QUICK_CASES as MA_QUICK
-        from .multiagent.bench import bench_multiagent
+        from .multiagent.bench import bench_ma_step_parts, bench_multiagent
 
         def pick(cases):
             return tuple(c for c in cases if args.only is None or args.only in c[0])
@@ -119,12 +158,25 @@ def main(argv=None) -> None:
             rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_QUICK), num_worlds=8)
         else:
             rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_CASES))
+        if args.only is None or "part" in args.only:
+            rows += bench_ma_step_parts(repeats=repeats, min_time=min_time, worlds=(1, 8) if args.quick else (1, 1024))
+    train_rate = None
+    if args.train:
+        from .bench_compare import REPO, run_child, targets
+
+        spec = targets(quick=args.quick, train_config=args.train_config)[-1].spec
+        train_rate = run_child(REPO, [spec], min(repeats, 2), 0.0, REPO)["rates"][0]
+        rows.append((f"train PPO {Path(args.train_config).stem} env-steps/s", train_rate))
     if not rows:
         ap.error(f"--only {args.only!r} matches no row")
     width = max(len(label) for label, _ in rows)
     for label, value in rows:
         print(f"{label:<{width}}  {value:>14,.1f}")
+    print()
+    for line in target_lines(rows, train_rate, quick=args.quick):
+        print(line)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

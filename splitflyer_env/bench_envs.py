@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import register_envs
-from .bench import best_rate
+from .bench_worker import best_rate, env_rate
 
 # What each row means: (label, id, kwargs, num_envs or None for gymnasium.make)
 CASES = (
@@ -52,27 +52,9 @@ QUICK_CASES = (
 
 
 def bench_envs(repeats: int = 5, min_time: float = 0.3, cases=CASES) -> list[tuple[str, float]]:
-    """Best-of-``repeats`` env-steps/s for each case (hover task, default sensors, autoreset on)."""
-    register_envs()
-    out = []
-    for label, env_id, kwargs, num_envs in cases:
-        if num_envs is None:
-            env = gym.make(env_id, **kwargs)
-            env.reset(seed=0)
-            action = np.asarray(env.unwrapped.core.a_hover, dtype=np.float32)
-
-            def step(env=env, action=action):
-                if env.step(action)[2]:
-                    env.reset()
-
-            out.append((label, best_rate(step, 1, min_time, repeats)))
-        else:
-            env = gym.make_vec(env_id, num_envs=num_envs, **kwargs)
-            env.reset(seed=0)
-            actions = np.tile(np.asarray(env.unwrapped.core.a_hover, dtype=np.float32), (num_envs, 1))
-            out.append((label, best_rate(lambda env=env, a=actions: env.step(a), num_envs, min_time, repeats)))
-        env.close()
-    return out
+    """Best-of-``repeats`` env-steps/s for each case (hover task, default sensors, reset on
+    termination / autoreset; :func:`splitflyer_env.bench_worker.env_rate`)."""
+    return [(label, env_rate(env_id, kwargs, num_envs, repeats, min_time)) for label, env_id, kwargs, num_envs in cases]
 
 
 PART_CASES = (("Bicopter-v0", "SplitFlyer/Bicopter-v0", "residual"), ("Bicopter-v0", "SplitFlyer/Bicopter-v0", "motor"),
@@ -84,14 +66,17 @@ def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), 
     alone on the env's own engine (so the next bottleneck is visible):
 
     * ``physics``: the control period's RK4 steps alone (``Simulator.step`` at the hover thrusts);
-    * ``control period``: :meth:`FlightTaskCore.act`, i.e. the action map, the rig's control period
-      (physics, motors and the compiled on-board firmware) and the disturbances;
+    * ``firmware``: the control period less ``physics``, i.e. the action map, the motors and the
+      compiled on-board firmware at every physics tick, and the disturbances
+      (``control period`` = :meth:`FlightTaskCore.act`, both together);
     * ``sensors``: the rig's measurement (mocap delay line, filter, gyro);
     * ``task``: :meth:`FlightTaskCore.evaluate_sense`, i.e. the measurement, the baseline's ground
       tick (residual types), reference, reward terms and the observation, less ``sensors``;
-    * ``env.step``: the whole step through the Gymnasium shell (``shell`` = it less the control
-      period and the evaluation: validation, info dicts, copies; a difference of best-of timings,
-      so on a busy machine it can come out slightly negative)."""
+    * ``shell``: ``env.step`` (the whole step through the Gymnasium shell) less the control period
+      and the evaluation: validation, info dicts, copies.
+
+    The derived parts (firmware, task, shell) are differences of best-of timings, so on a busy
+    machine they can come out slightly negative."""
     register_envs()
     out = []
     for name, env_id, action_type in cases:
@@ -119,15 +104,21 @@ def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), 
                 "evaluation": rate(lambda core=core: core.evaluate_sense()),
                 "env.step": rate(lambda env=env, act=act: env.step(act)),
             }
-            tag = f"part {name} {action_type} N={n}"
-            out += [(f"{tag} physics us/env-step", parts["physics"]),
-                    (f"{tag} control period (physics + firmware) us/env-step", parts["control period"]),
-                    (f"{tag} sensors us/env-step", parts["sensors"]),
-                    (f"{tag} task (+ ground tick) us/env-step", parts["evaluation"] - parts["sensors"]),
-                    (f"{tag} shell us/env-step", parts["env.step"] - parts["control period"] - parts["evaluation"]),
-                    (f"{tag} env.step us/env-step", parts["env.step"])]
+            out += part_rows(f"part {name} {action_type} N={n}", parts)
             env.close()
     return out
+
+
+def part_rows(tag: str, parts: dict) -> list[tuple[str, float]]:
+    """The rows of :func:`bench_step_parts` from its timed ``parts`` (us per env-step): physics,
+    firmware, sensors, task, shell, then the two measured totals."""
+    return [(f"{tag} physics us/env-step", parts["physics"]),
+            (f"{tag} firmware (control period less physics) us/env-step", parts["control period"] - parts["physics"]),
+            (f"{tag} sensors us/env-step", parts["sensors"]),
+            (f"{tag} task (+ ground tick) us/env-step", parts["evaluation"] - parts["sensors"]),
+            (f"{tag} shell us/env-step", parts["env.step"] - parts["control period"] - parts["evaluation"]),
+            (f"{tag} control period (physics + firmware) us/env-step", parts["control period"]),
+            (f"{tag} env.step us/env-step", parts["env.step"])]
 
 
 def main(argv=None) -> None:
