@@ -25,22 +25,38 @@ from .dynamics import (
     step_world,
 )
 from .sensors import gyro_tick, imu_tick
+from .task._rng import fill_row
 from .torque_generation import torque_generation
 
 MODE_MOTORS = 0  # u_in (N, n_rotors): motor thrust commands, N
 MODE_THRUST_TORQUE = 1  # u_in (N, 3): bicopter collective thrust N, inertial torque (x, y) N m
 
 
+@jit()
+def draw_period_noise(streams, w, noise, acc_noise, est_on):
+    """World ``w``'s rows of the period's gyro noise (then accelerometer noise with ``est_on``)
+    from its stream ``streams[w]`` (nothing if ``streams`` is (0,)): the same floats, in the same
+    per-world order, as the rig's world-first blocks drawn one after the other."""
+    if streams.shape[0] == 0:
+        return
+    m = noise.size // noise.shape[0]
+    fill_row(streams, w, noise.reshape(noise.size), w * m, m)
+    if est_on != 0:
+        fill_row(streams, w, acc_noise.reshape(acc_noise.size), w * m, m)
+
+
 def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, psi, arm_length,
                          wp, gp, feet, ext, plat, diag, status, ucmd, active, est_on, acc_noise, acc_bias, board_pos,
-                         v_prev, w_prev, accel, q_est, integral):
+                         v_prev, w_prev, accel, q_est, integral, streams):
     """Advance every active world one control period. Returns -1 on non-finite input (nothing
     changed), else the number of worlds whose state turned non-finite. ``noise`` (N, n_ticks,
     n_imu, 3); ``psi`` (N, n_imu) each board's yaw estimate (torque generation reads board 0's);
     ``active`` (N,) uint8: worlds with 0 are left untouched (their body is not simulated now).
     ``est_on`` (uint8): also run the accelerometers and attitude estimators (arguments after it,
     as :func:`~splitflyer_env.sensors.imu_tick`; ``acc_noise`` shaped as ``noise``), else they
-    are not read."""
+    are not read. ``streams``: (0,) if ``noise`` (and ``acc_noise``) hold the period's standard
+    normals, else (N,) per-world stream states from which each active world first draws its own
+    rows of them (:func:`draw_period_noise`: the floats of the rig's world-first blocks)."""
     if not commands_finite(u_in):
         return -1
     for w in nb.prange(x.shape[0]):
@@ -48,6 +64,7 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
         diag[w, DG_IMPACT] = 0.0
         if active[w] == 0:
             continue
+        draw_period_noise(streams, w, noise, acc_noise, est_on)
         for t in range(n_ticks):
             gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
             if est_on != 0:
@@ -70,9 +87,14 @@ control_period_parallel = jit(parallel=True)(
 )
 
 
+def control_period_kernel(num_worlds: int):
+    """The build of :func:`_control_period_impl` for a batch of ``num_worlds`` (parallel from
+    ``PARALLEL_MIN_WORLDS``): a caller with a fixed batch picks it once."""
+    return control_period_parallel if num_worlds >= PARALLEL_MIN_WORLDS else control_period_serial
+
+
 def control_period(*args) -> int:
-    kernel = control_period_parallel if args[2].shape[0] >= PARALLEL_MIN_WORLDS else control_period_serial
-    return kernel(*args)
+    return control_period_kernel(args[2].shape[0])(*args)
 
 
-__all__ = ["control_period", "MODE_MOTORS", "MODE_THRUST_TORQUE"]
+__all__ = ["control_period", "control_period_kernel", "draw_period_noise", "MODE_MOTORS", "MODE_THRUST_TORQUE"]

@@ -173,6 +173,28 @@ class FlightRig:
         self._w_prev = np.zeros((n, 3))
         self._yaw_hist = np.zeros((L, n, self.n_imu))
         self._est_fresh = np.ones(n, dtype=np.uint8)
+        # per-step constants and scratch of the compiled calls (built once: at one world a step's
+        # cost is call overhead). With per-world streams (``rng.streams()``, the envs' noise) the
+        # kernels draw their own noise into these blocks, the floats of the blocks drawn here.
+        self._parallel = n >= dynamics.PARALLEL_MIN_WORLDS
+        self._ticks = self.rates.onboard_per_control
+        self._subs = self.rates.substeps_per_onboard
+        self._est_on = np.uint8(self._onboard_att)
+        self._per_world = hasattr(self.rng, "streams")
+        self._no_streams = np.zeros(0, dtype=np.uint64)
+        self._gnoise = np.zeros((n, self._ticks, self.n_imu, 3))
+        self._anoise = np.zeros((n, self._ticks, self.n_imu, 3)) if self._onboard_att else self._gnoise
+        self._mnoise = np.zeros((n, 6))
+        # the measurement of every world that :meth:`_measure_all` overwrites in place
+        self._meas = Measurement(np.zeros((n, 3)), self._vel, np.zeros((n, 3, 3)), np.zeros((n, 2)), self._gyro,
+                                 np.zeros(n), self._psi)
+
+    # scratch (noise blocks, the in-place measurement): rewritten before every read, not state
+    _STATE_CONSTANTS = ("_gnoise", "_anoise", "_mnoise", "_meas", "_no_streams")
+
+    def _streams(self):
+        """The per-world stream states the kernels draw from, or None (draw the blocks here)."""
+        return self.rng.streams() if self._per_world else None
 
     # ----------------------------------------------------------------- setup
     def set_sensor_params(self, sensors: SensorParams, worlds=None) -> None:
@@ -325,9 +347,10 @@ class FlightRig:
         pos = np.empty((k, 3))
         rot = np.empty((k, 3, 3))
         xi = np.empty((k, 2))
+        psi0 = np.empty(k)
         sensor_models.mocap_measure(
             self.sim.state, idx, noise, self._sp, self._heads, self._pos_buf, self._rot_buf, self._psi_hist,
-            self._psi, self.board_yaw, self._last_pos, self._vel, self._fresh, pos, rot, xi,
+            self._psi, self.board_yaw, self._last_pos, self._vel, self._fresh, pos, rot, xi, self._no_streams, psi0,
         )
         att = acc = None
         if self._onboard_att:
@@ -337,9 +360,25 @@ class FlightRig:
             att = quat_to_rot(self._q_est[idx])
             acc = self._accel[idx]
         if worlds is None:
-            return Measurement(pos, self._vel.copy(), rot, xi, self._gyro.copy(), self._psi[:, 0].copy(),
-                               self._psi.copy(), att, acc)
-        return Measurement(pos, self._vel[idx], rot, xi, self._gyro[idx], self._psi[idx, 0], self._psi[idx], att, acc)
+            return Measurement(pos, self._vel.copy(), rot, xi, self._gyro.copy(), psi0, self._psi.copy(), att, acc)
+        return Measurement(pos, self._vel[idx], rot, xi, self._gyro[idx], psi0, self._psi[idx], att, acc)
+
+    def _measure_all(self) -> Measurement:
+        """:meth:`measure` of every world into the rig's own arrays (the envs' per-step path): the
+        same floats, but the returned measurement is overwritten by the next call and its
+        ``velocity``, ``gyro`` and ``psi_boards`` are the rig's live state (read it, do not keep
+        or write it). Falls back to :meth:`measure` where the kernel cannot draw the noise
+        itself or the boards run their own attitude estimators."""
+        streams = self._streams()
+        if streams is None or self._onboard_att:
+            return self.measure()
+        m = self._meas
+        sensor_models.mocap_measure(
+            self.sim.state, self._all, self._mnoise, self._sp, self._heads, self._pos_buf, self._rot_buf,
+            self._psi_hist, self._psi, self.board_yaw, self._last_pos, self._vel, self._fresh, m.position, m.rotation,
+            m.xi, streams, m.psi,
+        )
+        return m
 
     def _normals(self, rows, shape: tuple) -> np.ndarray:
         """Standard normals for ``rows`` (None: every world), one world-first block."""
@@ -362,16 +401,27 @@ class FlightRig:
         return noise
 
     # ----------------------------------------------------------------- actuation
-    def _run(self, mode: int, u_in: np.ndarray) -> None:
-        sim = self.sim
+    def _period_noise(self):
+        """(gyro noise, accelerometer noise, streams) for a compiled control period: the scratch
+        blocks and the stream states where the kernel draws them itself, else blocks drawn here."""
+        streams = self._streams()
+        if streams is not None:
+            return self._gnoise, self._anoise, streams
         gyro_noise = self._gyro_noise()
         acc_noise = self._gyro_noise() if self._onboard_att else gyro_noise  # (unread when off)
-        n_bad = onboard.control_period(
-            mode, u_in, sim.state, gyro_noise, self.rates.onboard_per_control,
-            self.rates.substeps_per_onboard, self._sp, self._bias, self._gyro, self._psi, self.arm_length,
-            sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status, self._ucmd,
-            sim.active, np.uint8(self._onboard_att), acc_noise, self._acc_bias, self.board_position, self._v_prev,
-            self._w_prev, self._accel, self._q_est, self._int_fb,
+        return gyro_noise, acc_noise, self._no_streams
+
+    def _run(self, mode: int, u_in: np.ndarray) -> None:
+        """One control period on the command ``u_in`` (``mode``: :mod:`~splitflyer_env.onboard`'s
+        ``MODE_*``; a C-contiguous float64 array of the mode's shape, not checked here)."""
+        sim = self.sim
+        gyro_noise, acc_noise, streams = self._period_noise()
+        kernel = onboard.control_period_parallel if self._parallel else onboard.control_period_serial
+        n_bad = kernel(
+            mode, u_in, sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro, self._psi,
+            self.arm_length, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status,
+            self._ucmd, sim.active, self._est_on, acc_noise, self._acc_bias, self.board_position, self._v_prev,
+            self._w_prev, self._accel, self._q_est, self._int_fb, streams,
         )
         if n_bad:
             if n_bad < 0:
@@ -409,20 +459,19 @@ class FlightRig:
         :func:`splitflyer_env.controllers.firmware.firmware_period` (the flight software on the
         boards): the rig's arrays as :func:`~splitflyer_env.onboard.control_period` takes them
         (state, gyro noise, ticks, substeps, sensor rows, boards, physics, the attitude
-        estimators), then ``law_args`` and whether the gyros are in the quadcopter frame. The
+        estimators, the noise streams), then ``law_args`` and whether the gyros are in the
+        quadcopter frame. The
         rig draws the same noise blocks as :meth:`step_onboard`. Raises
         :class:`NonFiniteStateError` listing worlds whose state or command turned non-finite
         (frozen; every other world completes the period).
         """
         sim = self.sim
-        gyro_noise = self._gyro_noise()
-        acc_noise = self._gyro_noise() if self._onboard_att else gyro_noise  # (unread when off)
+        gyro_noise, acc_noise, streams = self._period_noise()
         n_bad = period(
-            sim.state, gyro_noise, self.rates.onboard_per_control, self.rates.substeps_per_onboard, self._sp,
-            self._bias, self._gyro, self._psi, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag,
-            sim._status, self._ucmd, sim.active, np.uint8(self._onboard_att), acc_noise, self._acc_bias,
-            self.board_position, self._v_prev, self._w_prev, self._accel, self._q_est, self._int_fb,
-            *law_args, self.is_quad,
+            sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro, self._psi,
+            sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status, self._ucmd, sim.active,
+            self._est_on, acc_noise, self._acc_bias, self.board_position, self._v_prev, self._w_prev, self._accel,
+            self._q_est, self._int_fb, streams, *law_args, self.is_quad,
         )
         if n_bad:
             raise NonFiniteStateError(np.flatnonzero(sim._status & dynamics.STATUS_NONFINITE))

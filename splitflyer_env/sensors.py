@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dynamics import _jit, _rot
+from .task._rng import fill_row
 
 # Longest mocap latency accepted, s: 5x the 20 ms of an OptiTrack + Crazyradio link (the typical
 # Crazyswarm figure, see SensorParams) and 3x the default randomisation's 30 ms; it bounds the rig's
@@ -177,7 +178,7 @@ def wrap_angle(a):
 
 @_jit
 def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
-                  out_pos, out_rot, out_xi):
+                  out_pos, out_rot, out_xi, streams, out_psi):
     """One mocap sample per world: noisy, pushed into the delay line, the delayed one returned.
 
     Also runs the ground-station velocity filter on the delayed positions and the yaw fusion
@@ -189,13 +190,20 @@ def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, 
     normals) and of the outputs belongs to world ``worlds[j]``. ``heads`` (N,) holds each world's
     delay-line slot, advanced here; ``sp`` (N, SP_SIZE) per-world settings. A world with
     ``fresh`` set (just reset) first fills its delay line with this sample. The delay line must
-    be longer than every world's delay.
+    be longer than every world's delay. ``streams``: (0,) if ``noise`` holds the draws, else the
+    (N,) per-world stream states from which world ``worlds[j]`` first draws its row j of ``noise``
+    (the floats of a world-first block, :func:`~splitflyer_env.task._rng.fill_row`). ``out_psi``
+    (k,) receives board 0's fused psi of each sampled world.
     """
     L = pos_buf.shape[0]
     R = np.empty((3, 3))
     E = np.empty((3, 3))
+    draw = streams.shape[0] > 0
+    flat = noise.reshape(noise.size)
     for j in range(worlds.shape[0]):
         w = worlds[j]
+        if draw:
+            fill_row(streams, w, flat, j * 6, 6)
         heads[w] = (heads[w] + 1) % L
         head = heads[w]
         spw = sp[w]
@@ -258,6 +266,7 @@ def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, 
             psi[w, b] = wrap_angle(psi[w, b] + err)
             for slot in range(L):
                 psi_hist[slot, w, b] += err  # keep the history consistent with the correction
+        out_psi[j] = psi[w, 0]
 
 
 @_jit

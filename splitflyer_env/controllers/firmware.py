@@ -52,6 +52,7 @@ from ..dynamics import (
     count_nonfinite,
     step_world,
 )
+from ..onboard import draw_period_noise
 from ..sensors import gyro_tick, imu_tick
 from ..torque_generation import torque_generation
 from .mode import BICOPTER, QUAD
@@ -595,11 +596,12 @@ def thrust_torque_rows(gyro, F, C, out):
 # =============================================================================== compiled control period
 def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp, feet, ext, plat, diag, status, ucmd,
                           active, est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral,
-                          fw_f, fw_i, fw_b, fw_c, sel, row, enable, body_gyro):
+                          streams, fw_f, fw_i, fw_b, fw_c, sel, row, enable, body_gyro):
     """:func:`splitflyer_env.onboard.control_period` with the flight software on board.
 
-    The rig's arguments (up to ``integral``) as there (``est_on``: also the accelerometers and
-    attitude estimators, :func:`~splitflyer_env.sensors.imu_tick`, right after each gyro tick).
+    The rig's arguments (up to ``streams``) as there (``est_on``: also the accelerometers and
+    attitude estimators, :func:`~splitflyer_env.sensors.imu_tick`, right after each gyro tick;
+    ``streams``: the noise drawn in the kernel, :func:`~splitflyer_env.onboard.draw_period_noise`).
     Board ``b`` of world ``w`` runs software ``sel[w, b]`` (an index into the tuples ``fw_f``,
     ``fw_i``, ``fw_b`` of state arrays and ``fw_c`` of constants rows), its world ``row[w, b]``,
     and drives motors ``2 b``, ``2 b + 1`` (motors 0 if ``enable[w, b]`` is 0). ``body_gyro``:
@@ -612,6 +614,7 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
         if active[w] == 0:
             continue
         tmp = np.empty(4)
+        draw_period_noise(streams, w, noise, acc_noise, est_on)
         for t in range(n_ticks):
             gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
             if est_on != 0:

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from .. import dynamics
+from .. import dynamics, onboard
 from .._snapshot import capture, restore
 from ..controllers import firmware as FW
 from ..controllers.stack import ModuleFlightSoftware, _default_map
@@ -472,17 +472,19 @@ class FlightTaskCore:
         if accel is not None:  # held over the control period, as in the paper scenarios
             self.rig.set_external_acceleration(accel)
         try:
+            # the rig's control period on the core's own command arrays (C-contiguous, of the
+            # mode's shape: the rig's step_motors / step_thrust_torque checks cannot fail here)
             if self.action_type == MOTOR:
-                self.rig.step_motors(self.u)
+                self.rig._run(onboard.MODE_MOTORS, self.u)
             elif self.controller is not None and self.is_quad:
                 # the baseline's attitude loop runs at every on-board tick (compiled, inside the
                 # control period); the residual is held
                 self.controller.step(self.rig, self.u)
             elif self.is_quad:
                 K.mix(self.u, self.mixer, self.motor_u)
-                self.rig.step_motors(self.motor_u)
-            else:
-                self.rig.step_thrust_torque(self.u[:, 0], self.u[:, 1:])
+                self.rig._run(onboard.MODE_MOTORS, self.motor_u)
+            else:  # the bicopter's (T, tau_x, tau_y) rows: the board's torque generation
+                self.rig._run(onboard.MODE_THRUST_TORQUE, self.u)
         except NonFiniteStateError as err:
             # those worlds are frozen at their last finite state; they terminate this step
             self.nonfinite[err.worlds] = True
@@ -556,7 +558,7 @@ class FlightTaskCore:
         if self._ref_stale:
             self._update_reference()
         if worlds is None:
-            meas = self.rig.measure()
+            meas = self.rig._measure_all()
             idx = self._all
         else:
             idx = np.ascontiguousarray(worlds, dtype=np.int64).reshape(-1)
@@ -591,7 +593,7 @@ class FlightTaskCore:
     def evaluate_sense(self) -> None:
         """:meth:`evaluate` and :meth:`sense` in one pass (valid when no world resets between them:
         the measurement does not touch the true state)."""
-        meas = self.rig.measure()
+        meas = self.rig._measure_all()
         if self.controller is not None or self.table is None:
             self._update_reference()
             table = self._no_table

@@ -40,27 +40,33 @@ def _next_u64(state, w):
 
 
 @_jit
+def fill_row(state, w, out, base, m):
+    """``out[base:base + m]`` (1-D) <- the next ``m`` standard normals of world ``w``'s stream.
+
+    Box-Muller on pairs of 53-bit uniforms; an odd ``m`` discards the last sine term. The one
+    definition of a world's draw: :func:`fill_normals` and the compiled kernels that draw their
+    own noise (the rig's control period and mocap sample) call it, so they give the same floats.
+    """
+    i = 0
+    while i < m:
+        u1 = 1.0 - (_next_u64(state, w) >> _S11) * _INV53  # (0, 1]
+        u2 = (_next_u64(state, w) >> _S11) * _INV53
+        r = math.sqrt(-2.0 * math.log(u1))
+        out[base + i] = r * math.cos(2.0 * math.pi * u2)
+        if i + 1 < m:
+            out[base + i + 1] = r * math.sin(2.0 * math.pi * u2)
+        i += 2
+
+
+@_jit
 def fill_normals(state, rows, block):
     """Row j of ``block`` (C-contiguous, k = len(rows) rows along axis 0) <- standard normals from
-    world ``rows[j]``'s stream.
-
-    Box-Muller on pairs of 53-bit uniforms; an odd row length discards the last sine term.
-    """
+    world ``rows[j]``'s stream (:func:`fill_row`)."""
     out = block.reshape(block.size)
     k = rows.shape[0]
     m = out.shape[0] // k
     for j in range(k):
-        w = rows[j]
-        base = j * m
-        i = 0
-        while i < m:
-            u1 = 1.0 - (_next_u64(state, w) >> _S11) * _INV53  # (0, 1]
-            u2 = (_next_u64(state, w) >> _S11) * _INV53
-            r = math.sqrt(-2.0 * math.log(u1))
-            out[base + i] = r * math.cos(2.0 * math.pi * u2)
-            if i + 1 < m:
-                out[base + i + 1] = r * math.sin(2.0 * math.pi * u2)
-            i += 2
+        fill_row(state, rows[j], out, j * m, m)
 
 
 class PerWorldNormal(np.random.Generator):
@@ -90,6 +96,12 @@ class PerWorldNormal(np.random.Generator):
         self.state[...] = state["state"]
         rows = np.asarray(state["rows"], dtype=np.int64)
         self._rows = self._all if np.array_equal(rows, self._all) else np.ascontiguousarray(rows)
+
+    def streams(self) -> np.ndarray | None:
+        """The (N,) stream states, for a kernel that draws world w's next block row itself
+        (:func:`fill_row`, the same floats as a world-first block drawn here); None inside
+        :meth:`resetting`, where only the announced worlds may draw."""
+        return self.state if self._rows is self._all else None
 
     def seed_worlds(self, worlds: np.ndarray, keys) -> None:
         """Restart the streams of ``worlds`` at the given 64-bit keys."""
