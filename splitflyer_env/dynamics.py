@@ -2,7 +2,11 @@
 
 One implementation serves every batch size: the per-world functions below are plain scalar code,
 and :func:`step_worlds` loops over worlds inside compiled code (a serial and a ``prange`` build of
-the *same* function; results are identical because worlds never interact).
+the *same* function; results are identical because worlds never interact). From ``SOA_MIN_LANES``
+worlds it steps them ``BLOCK`` at a time (:func:`step_block`): the same expressions in the same
+order, laid out as a structure of arrays so that LLVM vectorises them across worlds (about 2x per
+core; fastmath stays off, so every world gets :func:`step_world`'s floats bit for bit, which
+``tests/test_physics_blocks.py`` checks in every regime).
 
 State of one world (``STATE_DIM + n_rotors`` floats)::
 
@@ -535,6 +539,384 @@ def step_world(w, xw, uw, n_steps, wp, gp, feet, ext, plat, diag, status):
         diag[w, DG_CRASHED] = 1.0
 
 
+# ----------------------------------------------------------------------------- structure of arrays
+# The same RK4 step as step_world, for BLOCK worlds at once: every quantity is a row of BLOCK lanes
+# in one flat scratch array, and every loop runs over the lanes with the rows at constant offsets, so
+# LLVM vectorises it across worlds (one underlying array and constant distances: no alias checks).
+# Every lane evaluates step_world's expressions in step_world's order (fastmath off), so a world
+# gets the same floats bit for bit whichever path steps it (tests/test_physics.py checks).
+# Worlds the block does not model (on the launch platform, inactive) and the optional rotor
+# effects (rotor inertia, speed-scaled drag, asymmetric lag) take step_world.
+BLOCK = 8  # lanes: one AVX-512 register of float64 (two AVX2 ones)
+SOA_MIN_LANES = 6  # below, step_world per world is faster (/work/scratch/perf/kbench2.py: 8 lanes ~1.7x, 4 lanes ~0.8x)
+NS_MAX = STATE_DIM + 4  # the quadcopter
+_R_X = 0  # state rows
+_R_T = _R_X + NS_MAX  # stage state
+_R_D = _R_T + NS_MAX  # stage derivative
+_R_ACC = _R_D + NS_MAX  # k1 + 2 k2 + 2 k3 + k4
+_R_ROT = _R_ACC + NS_MAX  # R, 9 rows
+_R_WR = _R_ROT + 9  # propeller force and torque, body frame
+_R_VB = _R_WR + 6  # air-relative CoM velocity, body frame
+_R_FW = _R_VB + 3  # world force and torque outside the propellers (with contact)
+_R_P = _R_FW + 6  # per-world parameters: wp[:WP_ROTORS + 4 n_rotors]
+_R_EXT = _R_P + WP_ROTORS + 4 * 4  # wind, external force and torque
+_R_U = _R_EXT + EXT_SIZE  # the held motor commands
+_R_NEW = _R_U + 4  # the step's result before it is committed
+_R_ALIVE = _R_NEW + NS_MAX  # 1: stepping; 0: turned non-finite this call (frozen, as step_world's break)
+_R_OK = _R_ALIVE + 1  # 1: this step's result is finite and sane
+_R_NEAR = _R_OK + 1  # 1: this step's result is within reach of the ground
+_R_QN = _R_NEAR + 1  # the norm of this step's quaternion
+SOA_ROWS = _R_QN + 1
+SOA_SIZE = SOA_ROWS * BLOCK
+
+
+@_jit
+def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach):
+    """world_deriv of the stage state (rows _R_T) into rows _R_D, for every lane (default rotor model)."""
+    B = BLOCK
+    any_near = 0
+    for j in range(B):
+        qw = S[(_R_T + 6) * B + j]
+        qx = S[(_R_T + 7) * B + j]
+        qy = S[(_R_T + 8) * B + j]
+        qz = S[(_R_T + 9) * B + j]
+        s = 2.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
+        S[(_R_ROT + 0) * B + j] = 1.0 - s * (qy * qy + qz * qz)
+        S[(_R_ROT + 1) * B + j] = s * (qx * qy - qw * qz)
+        S[(_R_ROT + 2) * B + j] = s * (qx * qz + qw * qy)
+        S[(_R_ROT + 3) * B + j] = s * (qx * qy + qw * qz)
+        S[(_R_ROT + 4) * B + j] = 1.0 - s * (qx * qx + qz * qz)
+        S[(_R_ROT + 5) * B + j] = s * (qy * qz - qw * qx)
+        S[(_R_ROT + 6) * B + j] = s * (qx * qz - qw * qy)
+        S[(_R_ROT + 7) * B + j] = s * (qy * qz + qw * qx)
+        S[(_R_ROT + 8) * B + j] = 1.0 - s * (qx * qx + qy * qy)
+        # air-relative CoM velocity in the body frame, R^T (p_dot - wind)
+        ax = S[(_R_T + 3) * B + j] - S[(_R_EXT + EXT_WIND) * B + j]
+        ay = S[(_R_T + 4) * B + j] - S[(_R_EXT + EXT_WIND + 1) * B + j]
+        az = S[(_R_T + 5) * B + j] - S[(_R_EXT + EXT_WIND + 2) * B + j]
+        S[(_R_VB + 0) * B + j] = S[(_R_ROT + 0) * B + j] * ax + S[(_R_ROT + 3) * B + j] * ay + S[(_R_ROT + 6) * B + j] * az
+        S[(_R_VB + 1) * B + j] = S[(_R_ROT + 1) * B + j] * ax + S[(_R_ROT + 4) * B + j] * ay + S[(_R_ROT + 7) * B + j] * az
+        S[(_R_VB + 2) * B + j] = S[(_R_ROT + 2) * B + j] * ax + S[(_R_ROT + 5) * B + j] * ay + S[(_R_ROT + 8) * B + j] * az
+        for k in range(6):
+            S[(_R_WR + k) * B + j] = 0.0
+        if contact and S[(_R_T + 2) * B + j] < reach:
+            any_near += 1
+    for i in range(nr):
+        pb = _R_P + WP_ROTORS + 4 * i
+        for j in range(B):
+            R20 = S[(_R_ROT + 6) * B + j]
+            R21 = S[(_R_ROT + 7) * B + j]
+            R22 = S[(_R_ROT + 8) * B + j]
+            vbx = S[(_R_VB + 0) * B + j]
+            vby = S[(_R_VB + 1) * B + j]
+            vbz = S[(_R_VB + 2) * B + j]
+            wx = S[(_R_T + 10) * B + j]
+            wy = S[(_R_T + 11) * B + j]
+            wz = S[(_R_T + 12) * B + j]
+            c = S[(_R_P + WP_C) * B + j]
+            dh = S[(_R_P + WP_DH) * B + j]
+            dv = S[(_R_P + WP_DV) * B + j]
+            lx = S[(pb + 0) * B + j]
+            ly = S[(pb + 1) * B + j]
+            lz = S[(pb + 2) * B + j]
+            delta = S[(pb + 3) * B + j]
+            f = S[(_R_T + STATE_DIM + i) * B + j]
+            thrust = f
+            if ge > 0.0 and cheeseman:
+                hz = S[(_R_T + 2) * B + j] + R20 * lx + R21 * ly + R22 * lz
+                if hz < ge_zmin:
+                    hz = ge_zmin
+                ratio = prop_r / (4.0 * hz)
+                thrust = f / (1.0 - ratio * ratio)
+            elif ge > 0.0:
+                hz = S[(_R_T + 2) * B + j] + R20 * lx + R21 * ly + R22 * lz
+                if hz < prop_r:
+                    hz = prop_r
+                ratio = prop_r / (4.0 * hz)
+                thrust = f * (1.0 + ge * ratio * ratio)
+            vix = vbx + (wy * lz - wz * ly)
+            viy = vby + (wz * lx - wx * lz)
+            viz = vbz + (wx * ly - wy * lx)
+            fx = -dh * vix
+            fy = -dh * viy
+            fz = thrust - dv * viz
+            S[(_R_WR + 0) * B + j] += fx
+            S[(_R_WR + 1) * B + j] += fy
+            S[(_R_WR + 2) * B + j] += fz
+            S[(_R_WR + 3) * B + j] += ly * fz - lz * fy
+            S[(_R_WR + 4) * B + j] += lz * fx - lx * fz
+            S[(_R_WR + 5) * B + j] += lx * fy - ly * fx + delta * c * f
+    for j in range(B):
+        w0 = S[(_R_WR + 0) * B + j]
+        w1 = S[(_R_WR + 1) * B + j]
+        w2 = S[(_R_WR + 2) * B + j]
+        S[(_R_FW + 0) * B + j] = (S[(_R_ROT + 0) * B + j] * w0 + S[(_R_ROT + 1) * B + j] * w1
+                                  + S[(_R_ROT + 2) * B + j] * w2 + S[(_R_EXT + EXT_FORCE) * B + j])
+        S[(_R_FW + 1) * B + j] = (S[(_R_ROT + 3) * B + j] * w0 + S[(_R_ROT + 4) * B + j] * w1
+                                  + S[(_R_ROT + 5) * B + j] * w2 + S[(_R_EXT + EXT_FORCE + 1) * B + j])
+        S[(_R_FW + 2) * B + j] = (S[(_R_ROT + 6) * B + j] * w0 + S[(_R_ROT + 7) * B + j] * w1
+                                  + S[(_R_ROT + 8) * B + j] * w2 + S[(_R_EXT + EXT_FORCE + 2) * B + j]
+                                  - S[(_R_P + WP_MASS) * B + j] * mass_g)
+        S[(_R_FW + 3) * B + j] = S[(_R_EXT + EXT_TORQUE) * B + j]
+        S[(_R_FW + 4) * B + j] = S[(_R_EXT + EXT_TORQUE + 1) * B + j]
+        S[(_R_FW + 5) * B + j] = S[(_R_EXT + EXT_TORQUE + 2) * B + j]
+    if any_near > 0:
+        for k in range(n_feet):
+            p0, p1, p2 = feet[k, 0], feet[k, 1], feet[k, 2]
+            for j in range(B):
+                z = S[(_R_T + 2) * B + j]
+                R00 = S[(_R_ROT + 0) * B + j]
+                R01 = S[(_R_ROT + 1) * B + j]
+                R02 = S[(_R_ROT + 2) * B + j]
+                R10 = S[(_R_ROT + 3) * B + j]
+                R11 = S[(_R_ROT + 4) * B + j]
+                R12 = S[(_R_ROT + 5) * B + j]
+                R20 = S[(_R_ROT + 6) * B + j]
+                R21 = S[(_R_ROT + 7) * B + j]
+                R22 = S[(_R_ROT + 8) * B + j]
+                r2 = R20 * p0 + R21 * p1 + R22 * p2
+                depth = -(z + r2)
+                if z < reach and depth > 0.0:
+                    wx = S[(_R_T + 10) * B + j]
+                    wy = S[(_R_T + 11) * B + j]
+                    wz = S[(_R_T + 12) * B + j]
+                    ow0 = R00 * wx + R01 * wy + R02 * wz
+                    ow1 = R10 * wx + R11 * wy + R12 * wz
+                    ow2 = R20 * wx + R21 * wy + R22 * wz
+                    r0 = R00 * p0 + R01 * p1 + R02 * p2
+                    r1 = R10 * p0 + R11 * p1 + R12 * p2
+                    v0 = S[(_R_T + 3) * B + j] + ow1 * r2 - ow2 * r1
+                    v1 = S[(_R_T + 4) * B + j] + ow2 * r0 - ow0 * r2
+                    v2 = S[(_R_T + 5) * B + j] + ow0 * r1 - ow1 * r0
+                    fn = k_c * depth - b_c * v2
+                    if fn < 0.0:
+                        fn = 0.0
+                    s = math.sqrt(v0 * v0 + v1 * v1 + v_eps * v_eps)
+                    f0 = -mu * fn * v0 / s
+                    f1 = -mu * fn * v1 / s
+                    S[(_R_FW + 0) * B + j] += f0
+                    S[(_R_FW + 1) * B + j] += f1
+                    S[(_R_FW + 2) * B + j] += fn
+                    S[(_R_FW + 3) * B + j] += r1 * fn - r2 * f1
+                    S[(_R_FW + 4) * B + j] += r2 * f0 - r0 * fn
+                    S[(_R_FW + 5) * B + j] += r0 * f1 - r1 * f0
+    for j in range(B):
+        inv_mass = 1.0 / S[(_R_P + WP_MASS) * B + j]
+        S[(_R_D + 0) * B + j] = S[(_R_T + 3) * B + j]
+        S[(_R_D + 1) * B + j] = S[(_R_T + 4) * B + j]
+        S[(_R_D + 2) * B + j] = S[(_R_T + 5) * B + j]
+        S[(_R_D + 3) * B + j] = S[(_R_FW + 0) * B + j] * inv_mass
+        S[(_R_D + 4) * B + j] = S[(_R_FW + 1) * B + j] * inv_mass
+        S[(_R_D + 5) * B + j] = S[(_R_FW + 2) * B + j] * inv_mass
+        qw = S[(_R_T + 6) * B + j]
+        qx = S[(_R_T + 7) * B + j]
+        qy = S[(_R_T + 8) * B + j]
+        qz = S[(_R_T + 9) * B + j]
+        wx = S[(_R_T + 10) * B + j]
+        wy = S[(_R_T + 11) * B + j]
+        wz = S[(_R_T + 12) * B + j]
+        S[(_R_D + 6) * B + j] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+        S[(_R_D + 7) * B + j] = 0.5 * (qw * wx + qy * wz - qz * wy)
+        S[(_R_D + 8) * B + j] = 0.5 * (qw * wy - qx * wz + qz * wx)
+        S[(_R_D + 9) * B + j] = 0.5 * (qw * wz + qx * wy - qy * wx)
+        Tw0 = S[(_R_FW + 3) * B + j]
+        Tw1 = S[(_R_FW + 4) * B + j]
+        Tw2 = S[(_R_FW + 5) * B + j]
+        tb0 = (S[(_R_WR + 3) * B + j] + S[(_R_ROT + 0) * B + j] * Tw0 + S[(_R_ROT + 3) * B + j] * Tw1
+               + S[(_R_ROT + 6) * B + j] * Tw2)
+        tb1 = (S[(_R_WR + 4) * B + j] + S[(_R_ROT + 1) * B + j] * Tw0 + S[(_R_ROT + 4) * B + j] * Tw1
+               + S[(_R_ROT + 7) * B + j] * Tw2)
+        tb2 = (S[(_R_WR + 5) * B + j] + S[(_R_ROT + 2) * B + j] * Tw0 + S[(_R_ROT + 5) * B + j] * Tw1
+               + S[(_R_ROT + 8) * B + j] * Tw2)
+        I = _R_P + WP_I
+        L0 = S[I * B + j] * wx + S[(I + 1) * B + j] * wy + S[(I + 2) * B + j] * wz
+        L1 = S[(I + 3) * B + j] * wx + S[(I + 4) * B + j] * wy + S[(I + 5) * B + j] * wz
+        L2 = S[(I + 6) * B + j] * wx + S[(I + 7) * B + j] * wy + S[(I + 8) * B + j] * wz
+        e0 = tb0 - (wy * L2 - wz * L1)
+        e1 = tb1 - (wz * L0 - wx * L2)
+        e2 = tb2 - (wx * L1 - wy * L0)
+        J = _R_P + WP_IINV
+        S[(_R_D + 10) * B + j] = S[J * B + j] * e0 + S[(J + 1) * B + j] * e1 + S[(J + 2) * B + j] * e2
+        S[(_R_D + 11) * B + j] = S[(J + 3) * B + j] * e0 + S[(J + 4) * B + j] * e1 + S[(J + 5) * B + j] * e2
+        S[(_R_D + 12) * B + j] = S[(J + 6) * B + j] * e0 + S[(J + 7) * B + j] * e1 + S[(J + 8) * B + j] * e2
+    for i in range(nr):
+        for j in range(B):
+            inv_tau = 1.0 / S[(_R_P + WP_TAU) * B + j]
+            fmax = S[(_R_P + WP_FMAX) * B + j]
+            cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
+            S[(_R_D + STATE_DIM + i) * B + j] = (cmd - S[(_R_T + STATE_DIM + i) * B + j]) * inv_tau
+
+
+@_jit
+def soa_supported(gp):
+    """Whether the block path models ``gp``'s physics (else every world takes step_world)."""
+    return not (gp[GP_ROTOR_INERTIA] > 0.0 or gp[GP_ROTOR_DRAG] > 0.0 or gp[GP_ASYM_LAG] > 0.0)
+
+
+@_jit
+def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
+    """step_world for worlds ``ws[:nw]`` (nw <= BLOCK) at once, the lanes vectorised; ``S``: (SOA_SIZE,) scratch.
+
+    The caller has checked :func:`soa_supported`; a world on its launch platform takes step_world.
+    """
+    B = BLOCK
+    ns = x.shape[1]
+    nr = ns - STATE_DIM
+    dt = gp[GP_DT]
+    # lanes: the worlds off the platform; the others are stepped alone (their platform sub-steps)
+    lane = np.empty(B, dtype=np.int64)
+    nl = 0
+    for m in range(nw):
+        w = ws[m]
+        if plat[w, PL_ON] > 0.0:
+            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+        else:
+            lane[nl] = w
+            nl += 1
+    if nl < SOA_MIN_LANES:  # a block of a few worlds costs more than stepping them one by one
+        for j in range(nl):
+            step_world(lane[j], x[lane[j]], u[lane[j]], n_steps, wp, gp, feet, ext, plat, diag, status)
+        return
+    for j in range(nl, B):
+        lane[j] = lane[0]  # padding lanes repeat lane 0; their results are discarded
+    np_ = WP_ROTORS + 4 * nr
+    for j in range(B):
+        w = lane[j]
+        for r in range(ns):
+            S[(_R_X + r) * B + j] = x[w, r]
+        for r in range(np_):
+            S[(_R_P + r) * B + j] = wp[w, r]
+        for r in range(EXT_SIZE):
+            S[(_R_EXT + r) * B + j] = ext[w, r]
+        for r in range(nr):
+            S[(_R_U + r) * B + j] = u[w, r]
+        S[_R_ALIVE * B + j] = 1.0
+    mass_g = gp[GP_G]
+    ge = gp[GP_GE]
+    cheeseman = gp[GP_GE_MODEL] > 0.0
+    prop_r = gp[GP_PROPR]
+    ge_zmin = gp[GP_GE_ZMIN]
+    ground = gp[GP_GROUND] > 0.0
+    k_c, b_c, mu, v_eps, reach = gp[GP_KC], gp[GP_BC], gp[GP_MU], gp[GP_VEPS], gp[GP_REACH]
+    n_feet = feet.shape[0]
+    impact = np.zeros(B)
+    h_half = 0.5 * dt
+    c6 = dt / 6.0
+    xo = np.empty(ns)
+    Rs = np.empty((3, 3))
+    v_feet = np.empty((B, n_feet))
+    for r in range(ns):
+        for j in range(B):
+            S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j]
+    for _ in range(n_steps):
+        # the four RK4 stages, k_s in rows _R_D in turn; rows _R_ACC gather k1 + 2 k2 + 2 k3 + k4 in
+        # step_world's order, and stage s > 0 evaluates at x + h k_s, h = (dt/2, dt/2, dt)
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        for r in range(ns):
+            for j in range(B):
+                d = S[(_R_D + r) * B + j]
+                S[(_R_ACC + r) * B + j] = d
+                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        for r in range(ns):
+            for j in range(B):
+                d = S[(_R_D + r) * B + j]
+                S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
+                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        for r in range(ns):
+            for j in range(B):
+                d = S[(_R_D + r) * B + j]
+                S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
+                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + dt * d
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        # the step's result, and whether it is finite and sane (splitflyer_env.limits), per lane
+        for j in range(B):
+            S[_R_OK * B + j] = S[_R_ALIVE * B + j]
+        for r in range(ns):
+            for j in range(B):
+                v = S[(_R_X + r) * B + j] + c6 * (S[(_R_ACC + r) * B + j] + S[(_R_D + r) * B + j])
+                S[(_R_NEW + r) * B + j] = v
+                if not math.isfinite(v):
+                    S[_R_OK * B + j] = 0.0
+        n_dead = 0
+        n_near = 0
+        for j in range(B):
+            v3 = S[(_R_NEW + 3) * B + j]
+            v4 = S[(_R_NEW + 4) * B + j]
+            v5 = S[(_R_NEW + 5) * B + j]
+            ok = S[_R_OK * B + j]
+            if v3 * v3 + v4 * v4 + v5 * v5 > BLOWUP_SPEED * BLOWUP_SPEED:
+                ok = 0.0
+            if (abs(S[(_R_NEW + 0) * B + j]) > BLOWUP_POSITION or abs(S[(_R_NEW + 1) * B + j]) > BLOWUP_POSITION
+                    or abs(S[(_R_NEW + 2) * B + j]) > BLOWUP_POSITION):
+                ok = 0.0
+            if (abs(S[(_R_NEW + 10) * B + j]) > BLOWUP_BODY_RATE or abs(S[(_R_NEW + 11) * B + j]) > BLOWUP_BODY_RATE
+                    or abs(S[(_R_NEW + 12) * B + j]) > BLOWUP_BODY_RATE):
+                ok = 0.0
+            if ok < S[_R_ALIVE * B + j]:
+                n_dead += 1
+            S[_R_OK * B + j] = ok
+            near = 0.0
+            if ground and S[(_R_NEW + 2) * B + j] < reach:
+                near = ok
+            S[_R_NEAR * B + j] = near
+            n_near += near > 0.0
+            a6 = S[(_R_NEW + 6) * B + j]
+            a7 = S[(_R_NEW + 7) * B + j]
+            a8 = S[(_R_NEW + 8) * B + j]
+            a9 = S[(_R_NEW + 9) * B + j]
+            S[_R_QN * B + j] = math.sqrt(a6 ** 2 + a7 ** 2 + a8 ** 2 + a9 ** 2)
+        if n_dead > 0:
+            for j in range(nl):  # turned non-finite now: frozen at the last sane state (step_world's break)
+                if S[_R_OK * B + j] < S[_R_ALIVE * B + j]:
+                    status[lane[j]] |= STATUS_NONFINITE
+        if n_near > 0:
+            for j in range(nl):  # the downward foot speeds at the start of the step (step_world's v_feet)
+                if S[_R_NEAR * B + j] > 0.0:
+                    for r in range(ns):
+                        xo[r] = S[(_R_X + r) * B + j]
+                    _rot(xo[6], xo[7], xo[8], xo[9], Rs)
+                    for f in range(n_feet):
+                        v_feet[j, f] = -_foot_vz(xo, Rs, feet, f)
+        # commit the lanes still stepping (normalised quaternion), and start the next step's stage 0
+        for r in range(ns):
+            for j in range(B):
+                v = S[(_R_NEW + r) * B + j]
+                if S[_R_OK * B + j] > 0.0:
+                    S[(_R_X + r) * B + j] = v
+        for r in range(6, 10):
+            for j in range(B):
+                if S[_R_OK * B + j] > 0.0:
+                    S[(_R_X + r) * B + j] = S[(_R_X + r) * B + j] / S[_R_QN * B + j]
+        for r in range(ns):
+            for j in range(B):
+                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j]
+        for j in range(B):
+            S[_R_ALIVE * B + j] = S[_R_OK * B + j]
+        if n_near > 0:
+            for j in range(nl):
+                if S[_R_NEAR * B + j] > 0.0:
+                    for r in range(ns):
+                        xo[r] = S[(_R_X + r) * B + j]
+                    _rot(xo[6], xo[7], xo[8], xo[9], Rs)
+                    for f in range(n_feet):
+                        r2 = Rs[2, 0] * feet[f, 0] + Rs[2, 1] * feet[f, 1] + Rs[2, 2] * feet[f, 2]
+                        if xo[2] + r2 < 0.0:
+                            v = max(-_foot_vz(xo, Rs, feet, f), v_feet[j, f])
+                            if v > impact[j]:
+                                impact[j] = v
+    for j in range(nl):
+        w = lane[j]
+        for r in range(ns):
+            x[w, r] = S[(_R_X + r) * B + j]
+        diag[w, DG_TIME] += n_steps * dt
+        if impact[j] > diag[w, DG_IMPACT]:
+            diag[w, DG_IMPACT] = impact[j]
+        if impact[j] > gp[GP_CRASH]:
+            diag[w, DG_CRASHED] = 1.0
+
+
 @_jit
 def commands_finite(u):
     for w in range(u.shape[0]):
@@ -562,12 +944,27 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
     """
     if not commands_finite(u):
         return -1
-    for w in nb.prange(x.shape[0]):
-        status[w] = STATUS_OK
-        diag[w, DG_IMPACT] = 0.0
-        if active[w] == 0:
-            continue
-        step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+    n = x.shape[0]
+    if not soa_supported(gp):
+        for w in nb.prange(n):
+            status[w] = STATUS_OK
+            diag[w, DG_IMPACT] = 0.0
+            if active[w] == 0:
+                continue
+            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+        return count_nonfinite(status)
+    for b in nb.prange((n + BLOCK - 1) // BLOCK):
+        S = np.empty(SOA_SIZE)
+        ws = np.empty(BLOCK, dtype=np.int64)
+        nw = 0
+        for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
+            status[w] = STATUS_OK
+            diag[w, DG_IMPACT] = 0.0
+            if active[w] != 0:
+                ws[nw] = w
+                nw += 1
+        if nw > 0:
+            step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 
