@@ -755,9 +755,11 @@ def soa_supported(gp):
 
 @_jit
 def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
-    """step_world for worlds ``ws[:nw]`` (nw <= BLOCK) at once, the lanes vectorised; ``S``: (SOA_SIZE,) scratch.
+    """:func:`step_world` for each of the worlds ``ws[:nw]`` (nw <= BLOCK; ``S``: (SOA_SIZE,) scratch).
 
-    The caller has checked :func:`soa_supported`; a world on its launch platform takes step_world.
+    The worlds off their launch platform are stepped together, vectorised across them, when there
+    are at least ``SOA_MIN_LANES`` of them and :func:`soa_supported` models the physics; every
+    other world is handed to :func:`step_world`. Either way each world gets the same floats.
     """
     B = BLOCK
     ns = x.shape[1]
@@ -773,7 +775,7 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         else:
             lane[nl] = w
             nl += 1
-    if nl < SOA_MIN_LANES:  # a block of a few worlds costs more than stepping them one by one
+    if nl < SOA_MIN_LANES or not soa_supported(gp):  # (a few worlds cost less one by one)
         for j in range(nl):
             step_world(lane[j], x[lane[j]], u[lane[j]], n_steps, wp, gp, feet, ext, plat, diag, status)
         return
@@ -945,14 +947,6 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
     if not commands_finite(u):
         return -1
     n = x.shape[0]
-    if not soa_supported(gp):
-        for w in nb.prange(n):
-            status[w] = STATUS_OK
-            diag[w, DG_IMPACT] = 0.0
-            if active[w] == 0:
-                continue
-            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
-        return count_nonfinite(status)
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
         S = np.empty(SOA_SIZE)
         ws = np.empty(BLOCK, dtype=np.int64)
