@@ -190,6 +190,11 @@ def compare(tgts: list[Target], rounds: int, runner: Runner, progress: Callable[
 
 
 # ----------------------------------------------------------------------------- child processes
+def _warm_up_spec(spec: dict) -> dict:
+    """``spec`` as run once to compile / load the caches (training: one update is enough)."""
+    return {**spec, "args": {**spec["args"], "rollouts": 1}} if spec["kind"] == "train" else spec
+
+
 def _child_cmd(job: dict) -> list[str]:
     # runpy by path: the worker comes from the current tree whatever tree PYTHONPATH names, and
     # python -c puts only the working directory (a temporary one) in front of PYTHONPATH
@@ -333,7 +338,7 @@ def main(args) -> int:
               f"numba {info['numba']}; load average {load0[0]:.2f} before")
         # warm-up: numba compiles (or loads its cache) on first use; the training spec last (it
         # sets numba's thread count for the rest of its process)
-        specs = sorted((t.spec for t in tgts), key=lambda s: s["kind"] == "train")
+        specs = sorted((_warm_up_spec(t.spec) for t in tgts), key=lambda s: s["kind"] == "train")
         recipes = {}
         for name in TREES:
             t0 = time.perf_counter()
