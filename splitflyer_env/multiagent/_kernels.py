@@ -19,7 +19,9 @@ from ..dynamics import PARALLEL_MIN_WORLDS, _clone
 from ..task.observation import module_obs
 from ..task.terms import (
     T_COLLISION,
+    T_DOCKING,
     T_NONFINITE,
+    T_REDOCKED,
     T_REWARD,
     T_SIZE,
     T_TERM,
@@ -184,8 +186,8 @@ def _references_impl(steps, docked, split_at, split_done, hover, goal, dz, quad_
 
 
 @_jit
-def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
-    """Clip ``a`` (R, 2, A) into ``a_out`` (done agents: 0) and map it to the world's commands:
+def map_actions(a, done, docked, cs, mixer, a_out, motors, thrust, tau):
+    """Clip ``a`` (R, 2, A) into ``a_out`` (``done`` agents: 0) and map it to the world's commands:
     ``motors`` (R, 2, 2) N (motor actions; docked thrust_torque: this module's mixer rows),
     ``thrust`` (R, 2) N and ``tau`` (R, 2, 2) N m (split thrust_torque; residual: the residual
     itself, in command units). Action 0 holds hover in every mode."""
@@ -196,13 +198,14 @@ def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
     for r in range(R):
         dock = docked[r] != 0
         for k in range(2):
+            lv = not done[r, k]
             for i in range(A):
                 v = min(max(a[r, k, i], -1.0), 1.0)
-                a_out[r, k, i] = v if live[r, k] else 0.0
+                a_out[r, k, i] = v if lv else 0.0
             if kind == MOTOR:
                 f_h = cs[C_F_QUAD] if dock else cs[C_F_MOD]
                 for i in range(2):
-                    motors[r, k, i] = f_h * (1.0 + a_out[r, k, i]) if live[r, k] else 0.0
+                    motors[r, k, i] = f_h * (1.0 + a_out[r, k, i]) if lv else 0.0
                 continue
             T_h = cs[C_TH_QUAD] if dock else cs[C_TH_MOD]
             ts = cs[C_TAU_DOCKED] if dock else cs[C_TAU_SPLIT]
@@ -219,7 +222,7 @@ def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
                 tau[r, k, 0] = sc * ts * a_out[r, k, 1]
                 tau[r, k, 1] = sc * ts * a_out[r, k, 2]
                 continue
-            T = T_h * (1.0 + a_out[r, k, 0]) if live[r, k] else 0.0
+            T = T_h * (1.0 + a_out[r, k, 0]) if lv else 0.0
             tx = ts * a_out[r, k, 1]
             ty = ts * a_out[r, k, 2]
             thrust[r, k] = T
@@ -233,7 +236,7 @@ def map_actions(a, live, docked, cs, mixer, a_out, motors, thrust, tau):
                     s = 0.0
                     for j in range(4):
                         s += mixer[m, j] * w[j]
-                    motors[r, k, i] = s if live[r, k] else 0.0
+                    motors[r, k, i] = s if lv else 0.0
             else:
                 motors[r, k, 0] = 0.0
                 motors[r, k, 1] = 0.0
@@ -330,13 +333,256 @@ def _observe_impl(rows, steps, docked, split_at, split_done, hover, goal, dz, qu
                 o[c + i - n_act] = a[r, k, i]
 
 
-def _builds(impl, name):
-    """A serial and a ``prange`` build of the same function (separate caches), dispatched by size."""
+def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, xq, xm,
+                        a, crashed_q, crashed_m, nonfinite, collision, done, docked_now, dock_done, bonus, cs, tc, ref,
+                        terms, terminated, truncated, gone):
+    """One step's evaluation of every agent in one pass (what :meth:`MultiAgentTaskCore.evaluate`
+    did in several numpy calls, the same floats): each agent's reference at its arena's step
+    ``step_count[r // K]`` into ``ref`` (:func:`reference_at`), the terms of :func:`_evaluate_impl`,
+    the re-docking terms (``docked_now`` robots: ``bonus`` to both agents' reward; ``dock_done``
+    finite: ``redocked``), then ``terminated`` / ``truncated`` (R, 2) bool, ``done`` latched and
+    ``gone`` (R, 2): split modules that ended now (they leave the simulation). Returns how many."""
+    R = xq.shape[0]
+    eff_dim = int(cs[C_EFF_DIM])
+    n_gone = 0
+    for r in nb.prange(R):
+        step = step_count[r // K]
+        dock = docked[r] != 0
+        for k in range(2):
+            reference_at(r, k, step, dock, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, ref[r, k])
+        for k in range(2):
+            o = terms[r, k]
+            if dock:
+                x = xq[r]
+                crash = crashed_q[r] != 0
+            else:
+                x = xm[2 * r + k]
+                crash = crashed_m[2 * r + k] != 0 and alive[r, k] != 0
+            term = module_terms(x, ref[r, k], a[r, k], eff_dim, crash, nonfinite[r, k] != 0, tc, o)
+            o[T_COLLISION] = 1.0 if collision[r, k] else 0.0
+            o[T_TERM] = 1.0 if (term or collision[r, k]) else 0.0
+            o[T_TIME] = step * cs[C_DT]
+        if dock:
+            t = max(terms[r, 0, T_TERM], terms[r, 1, T_TERM])
+            terms[r, 0, T_TERM] = t
+            terms[r, 1, T_TERM] = t
+        for k in range(2):
+            o = terms[r, k]
+            if done[r, k]:
+                o[T_TERM] = 0.0
+                o[T_TRUNC] = 0.0
+                o[T_REWARD] = 0.0
+                continue
+            o[T_TRUNC] = 1.0 if (step >= cs[C_MAX_STEPS] and o[T_TERM] == 0.0) else 0.0
+            if o[T_NONFINITE] > 0.0:
+                o[T_REWARD] = 0.0
+        redocked = math.isfinite(dock_done[r])
+        for k in range(2):
+            o = terms[r, k]
+            if docked_now[r]:
+                o[T_DOCKING] = bonus
+                o[T_REWARD] += bonus
+            if redocked:
+                o[T_REDOCKED] = 1.0
+            te = o[T_TERM] > 0.0
+            tr = o[T_TRUNC] > 0.0
+            terminated[r, k] = te
+            truncated[r, k] = tr
+            done[r, k] = done[r, k] or te or tr
+            g = te and not dock and alive[r, k] != 0
+            gone[r, k] = g
+            if g:
+                n_gone += 1
+    return n_gone
+
+
+def _references_rows_impl(rows, step_count, K, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs,
+                          out):
+    """:func:`reference_at` of both agents of robots ``rows`` at their arena's step into ``out`` (R, 2, 9)."""
+    for j in nb.prange(rows.shape[0]):
+        r = rows[j]
+        for k in range(2):
+            reference_at(r, k, step_count[r // K], docked[r] != 0, split_at, split_done, hover, goal, dz, quad_tab,
+                         mod_tab, cs, out[r, k])
+
+
+def _observe_step_impl(rows, step_count, K, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, la_steps,
+                       cs, pos, vel, rot, gyro, psi, a, n_act, base, base_norm, done, terminated, truncated, ref_src,
+                       ref, obs64, obs):
+    """:func:`_observe_impl` of robots ``rows`` with the steps of their arenas (``step_count[r // K]``),
+    the silent agents (done before this step: ``done`` and neither ``terminated`` nor
+    ``truncated``) found here, each agent's reference copied from ``ref_src`` (R, 2, 9) where
+    that has them at this step (a (0, 2, 9) array: computed), and the observation written to
+    ``obs`` (R, 2, obs_dim) float32 as well (the float64 row rounded, as numpy's cast)."""
+    n_la = la_steps.shape[0]
+    A = a.shape[2]
+    have_ref = ref_src.shape[0] > 0
+    for j in nb.prange(rows.shape[0]):
+        la_ref = np.empty(9)
+        la_pos = np.empty((n_la, 3))
+        r = rows[j]
+        step = step_count[r // K]
+        dock = docked[r] != 0
+        mode = 0 if dock else 1
+        for k in range(2):
+            rf = ref[r, k]
+            if have_ref:
+                for i in range(9):
+                    rf[i] = ref_src[r, k, i]
+            else:
+                reference_at(r, k, step, dock, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, rf)
+            o = obs64[r, k]
+            if done[r, k] and not (terminated[r, k] or truncated[r, k]):
+                for i in range(o.shape[0]):
+                    o[i] = 0.0
+                    obs[r, k, i] = 0.0
+                continue
+            for m in range(n_la):
+                reference_at(r, k, step + la_steps[m], dock, split_at, split_done, hover, goal, dz, quad_tab,
+                             mod_tab, cs, la_ref)
+                for i in range(3):
+                    la_pos[m, i] = la_ref[i]
+            c = module_obs(o, pos[r, k], vel[r, k], rot[r, k], gyro[r, k:k + 1], psi[r, k], rf, la_pos, a[r, k], n_act,
+                           base[r, k], base_norm[mode, 0], base_norm[mode, 1])
+            for i in range(3):
+                o[c + i] = rf[6 + i]
+                o[c + 3 + i] = rf[i]
+                o[c + 6 + i] = rot[r, k, i, 0]
+            o[c + 9] = 0.0 if dock else 1.0
+            t = step * cs[C_DT]
+            if dock and math.isfinite(split_at[r]):
+                o[c + 10] = max(split_at[r] - t, 0.0)
+            else:
+                o[c + 10] = cs[C_TTS_NONE] if dock else 0.0
+            c += 11
+            for i in range(n_act, A):
+                o[c + i - n_act] = a[r, k, i]
+            for i in range(o.shape[0]):
+                obs[r, k, i] = o[i]
+
+
+@_jit
+def split_due(step_count, K, dt, docked, split_at, a, done, req, due):
+    """``due`` (R,) := docked robots whose scheduled split time has come (task time
+    ``step_count[r // K] dt`` >= ``split_at`` - 1e-9 s) or, with a request channel ``req`` >= 0,
+    whose live agents all ask for it (channel > 0; at least one live). Returns how many."""
+    n = 0
+    for r in range(docked.shape[0]):
+        d = False
+        if docked[r] != 0:
+            d = step_count[r // K] * dt >= split_at[r] - 1e-9
+            if req >= 0:
+                ask = True
+                any_live = False
+                for k in range(2):
+                    live = not done[r, k]
+                    ask = ask and (a[r, k, req] > 0.0 or not live)
+                    any_live = any_live or live
+                d = d or (ask and any_live)
+        due[r] = d
+        if d:
+            n += 1
+    return n
+
+
+@_jit
+def all_finite(a):
+    """True if every entry of the C-contiguous array ``a`` is finite."""
+    for v in a.reshape(-1):
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@_jit
+def baseline_inputs(rows, k, docked, armed, ref, pos, vel, rot, xi, gyro, rest_quad, rest_module, touchdown, dock_yaw,
+                    o_pos, o_vel, o_rot, o_xi, o_gyro, o_gz, o_ref, o_armed, o_yaw):
+    """Module ``k``'s inputs to its software's ground tick for robots ``rows``, one C-contiguous
+    row each (``o_*``, first ``rows.size`` rows), from the (R, 2, ...) views and references ``ref``,
+    and the operator's arm / disarm rule (:func:`~splitflyer_env.multiagent.core.arming`, the same
+    comparisons) applied to ``armed[:, k]`` in place; ``dock_yaw`` (R,) copied to ``o_yaw`` if it
+    has rows (the re-docking schedules)."""
+    yaw = dock_yaw.shape[0] > 0
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        rest = rest_quad if docked[r] != 0 else rest_module
+        ref_up = ref[r, k, 2] > rest + 0.005
+        landed = (not ref_up) and pos[r, k, 2] < rest + touchdown
+        on = (not landed) if armed[r, k] else ref_up
+        armed[r, k] = on
+        o_armed[j] = on
+        for i in range(3):
+            o_pos[j, i] = pos[r, k, i]
+            o_vel[j, i] = vel[r, k, i]
+            o_gyro[j, 0, i] = gyro[r, k, i]
+            for c in range(3):
+                o_rot[j, i, c] = rot[r, k, i, c]
+        o_xi[j, 0] = xi[r, k, 0]
+        o_xi[j, 1] = xi[r, k, 1]
+        o_gz[j] = gyro[r, k, 2]
+        for i in range(9):
+            o_ref[j, i] = ref[r, k, i]
+        if yaw:
+            o_yaw[j] = dock_yaw[r]
+
+
+@_jit
+def baseline_command(rows, k, docked, F, I, share, bicopter, offs, base):
+    """``base[r, k]`` (T, tau_x, tau_y) of module ``k``'s software (state rows ``F``, ``I``) after its
+    tick: the bicopter law's (T, tau) where it flies that law (``I[r, offs[4]] == bicopter``), else the
+    quadcopter law's last (T x share, M_x, M_y) (``share`` split, 1 docked). ``offs``: the
+    firmware's F_T, F_TAU, F_LAST_T, F_LAST_M, I_MODE slots."""
+    f_t, f_tau, f_lt, f_lm, i_mode = offs[0], offs[1], offs[2], offs[3], offs[4]
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        if I[r, i_mode] == bicopter:
+            base[r, k, 0] = F[r, f_t]
+            base[r, k, 1] = F[r, f_tau]
+            base[r, k, 2] = F[r, f_tau + 1]
+        else:
+            sh = 1.0 if docked[r] != 0 else share
+            base[r, k, 0] = F[r, f_lt] * sh
+            base[r, k, 1] = F[r, f_lm]
+            base[r, k, 2] = F[r, f_lm + 1]
+
+
+@_jit
+def set_residuals(docked, done, thrust, tau, F0, I0, F1, I1, bicopter, f_res, i_mode, enable):
+    """The residual action type's hooks of both modules' softwares (state rows ``F0``/``I0``,
+    ``F1``/``I1``): thrust channel ``thrust[r, k]`` (twice that for a released module still on the
+    quadcopter law: it flies half the collective of its mixer rows), torques ``tau[r, k]``; and
+    ``enable[2 r + k]`` = the agent is live (a done agent's motors are off)."""
+    for r in range(docked.shape[0]):
+        for k in range(2):
+            F = F0 if k == 0 else F1
+            I = I0 if k == 0 else I1
+            released_quad = docked[r] == 0 and I[r, i_mode] != bicopter
+            F[r, f_res] = (2.0 if released_quad else 1.0) * thrust[r, k]
+            F[r, f_res + 1] = tau[r, k, 0]
+            F[r, f_res + 2] = tau[r, k, 1]
+            enable[2 * r + k, 0] = 0 if done[r, k] else 1
+
+
+@_jit
+def hold_views(pos, vel, rot, xi, gyro, psi, psi_boards, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, h_psi_boards):
+    """``h_*[...] = *``: a copy of a measurement's (R, 2, ...) views (the residual_acceleration hold)."""
+    h_pos[:] = pos
+    h_vel[:] = vel
+    h_rot[:] = rot
+    h_xi[:] = xi
+    h_gyro[:] = gyro
+    h_psi[:] = psi
+    h_psi_boards[:] = psi_boards
+
+
+def _builds(impl, name, size_arg):
+    """A serial and a ``prange`` build of the same function (separate caches), dispatched by the
+    length of argument ``size_arg`` (-1: the last)."""
     serial = jit()(_clone(impl, name + "_serial"))
     parallel = jit(parallel=True)(_clone(impl, name + "_parallel"))
 
     def dispatch(*args):
-        n = args[0].shape[0] if name != "references" else args[-1].shape[0]
+        n = args[size_arg].shape[0]
         return (parallel if n >= PARALLEL_MIN_WORLDS else serial)(*args)
 
     dispatch.__doc__ = impl.__doc__
@@ -344,8 +590,13 @@ def _builds(impl, name):
     return dispatch
 
 
-references = _builds(_references_impl, "references")
-evaluate = _builds(_evaluate_impl, "evaluate")
-observe = _builds(_observe_impl, "observe")
+references = _builds(_references_impl, "references", -1)
+evaluate = _builds(_evaluate_impl, "evaluate", 0)
+observe = _builds(_observe_impl, "observe", 0)
+evaluate_step = _builds(_evaluate_step_impl, "evaluate_step", 11)
+references_rows = _builds(_references_rows_impl, "references_rows", 0)
+observe_step = _builds(_observe_step_impl, "observe_step", 0)
 
-__all__ = ["references", "map_actions", "evaluate", "observe", "C_SIZE", "T_SIZE"]
+__all__ = ["references", "map_actions", "evaluate", "observe", "evaluate_step", "references_rows", "observe_step",
+           "split_due", "all_finite", "baseline_inputs", "baseline_command", "set_residuals", "hold_views", "C_SIZE",
+           "T_SIZE"]

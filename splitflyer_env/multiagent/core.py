@@ -37,7 +37,7 @@ from ..task.observation import MULTIAGENT_EXTRAS, SPLIT_REQUEST_EXTRA, ObsLayout
 from ..task.options import RESET_ARGS, START_TILT, check_in_arena, check_max_tilt, check_start_pose, parse_reset_options
 from ..task.options import RESET_OPTIONS as TASK_RESET_OPTIONS
 from ..task.safety import apply_safety
-from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE, T_TERM, T_TRUNC, task_constants
+from ..task.terms import COLLISION_FLAG, T_DOCKING, T_REDOCKED, T_REWARD, T_SIZE, task_constants
 from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
 from ..task.weather import Weather
@@ -344,7 +344,11 @@ class MultiAgentTaskCore:
 
     # attributes that only depend on the config (rebuilt from it, not copied by snapshots)
     _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "tc", "mixer", "hover", "goal", "la_steps", "robot_offset",
-                        "_quad_boards", "_module_sel", "_module_row", "_enable", "base_norm", "layout")
+                        "_quad_boards", "_module_sel", "_module_row", "_enable", "base_norm", "layout",
+                        # per-step scratch of the compiled calls (written whole before each read) and the
+                        # argument tuples of the boards' compiled period (views of the softwares' state)
+                        "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
+                        "_no_ref", "_no_body")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -502,6 +506,20 @@ class MultiAgentTaskCore:
         self._nonfinite = np.zeros((R, N_MODULES), dtype=bool)
         self._no_collision = np.zeros((R, N_MODULES), dtype=bool)
         self._all_robots = np.arange(R, dtype=np.int64)
+        self._due = np.zeros(R, dtype=bool)  # split_due's robots
+        self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
+        self._no_ref = np.zeros((0, N_MODULES, 9))  # observe_step: compute the references
+        # the baseline's ground-tick inputs, one C-contiguous block per module (rows first), and the firmware
+        # slots the compiled calls read (passed, not imported into the kernels: their caches stay valid)
+        self._tick_in = tuple(dict(pos=np.zeros((R, 3)), vel=np.zeros((R, 3)), rot=np.zeros((R, 3, 3)),
+                                   xi=np.zeros((R, 2)), gyro=np.zeros((R, 1, 3)), gz=np.zeros(R), ref=np.zeros((R, 9)),
+                                   armed=np.zeros(R, dtype=bool), yaw=np.zeros(R)) for _ in range(N_MODULES))
+        self._yaw0 = np.zeros(1)  # yaw set point 0 (every schedule but the re-docking ones)
+        self._no_body = np.zeros((0, 3, 3))  # no quad-frame rotation given to the ground tick
+        self._fw_offs = np.array([FW.F_T, FW.F_TAU, FW.F_LAST_T, FW.F_LAST_M, FW.I_MODE], dtype=np.int64)
+        fw = tuple(zip(*(sw.firmware for sw in self.software)))
+        self._fw_quad_args = (*fw, *self._quad_boards)
+        self._fw_module_args = (*fw, self._module_sel, self._module_row, self._enable)
 
     # ================================================================= state
     def get_state(self) -> dict:
@@ -733,13 +751,13 @@ class MultiAgentTaskCore:
         Done agents' actions are ignored (their module is idle or removed)."""
         cfg = self.cfg
         wl = self.world
-        live = ~self.done
+        done = self.done
         actions = np.ascontiguousarray(actions, dtype=np.float64)
         if self.residual_acceleration:
             # the baseline's ground tick on the last sense's views (before this period's split, as the
             # residual type's tick in sense), its reference acceleration a_d plus the agent's residual
             a = np.clip(actions[:, :, :3], -1.0, 1.0)
-            np.multiply(np.where(live[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
+            np.multiply(np.where(~done[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
             if cfg.safety is not None:  # the arena's barrier (and the tube) on what the residual adds (task.safety)
                 apply_safety(cfg.safety, self._accel, self._held.position, self._held.velocity, self._ref_now, cfg.arena)
             r = self._ref_cmd
@@ -747,17 +765,13 @@ class MultiAgentTaskCore:
             r[:, :, 6:9] += self._accel
             self._run_baseline(self._held, r)
         # the split schedule / requests happen at the start of the period (before the action map,
-        # which depends on the mode)
-        if wl.docked.any():
-            t = self.time
-            due = wl.docked & (t >= self.split_at - 1e-9)
-            if self.req_channel >= 0:
-                due |= wl.docked & np.all((actions[:, :, self.req_channel] > 0.0) | ~live, axis=1) & live.any(axis=1)
-            if due.any():
-                self._split(np.flatnonzero(due))
+        # which depends on the mode); one compiled pass finds the robots due
+        if KN.split_due(self.step_count, self.K, self.dt, wl.docked.view(np.uint8), self.split_at, actions, done,
+                        self.req_channel, self._due):
+            self._split(np.flatnonzero(self._due))
         if cfg.split == "ground":
             self._place_on_platforms()
-        KN.map_actions(actions, live, wl.docked.view(np.uint8), self.cs, self.mixer, self.action, self._motors,
+        KN.map_actions(actions, done, wl.docked.view(np.uint8), self.cs, self.mixer, self.action, self._motors,
                        self._thrust, self._tau)
         accel = self.weather.step_disturbance()
         if accel is not None:  # held over the control period, as in the paper scenarios
@@ -768,27 +782,21 @@ class MultiAgentTaskCore:
         elif kind == "thrust_torque":
             bad = wl.step_split_thrust_torque(self._motors, self._thrust, self._tau)
         else:
-            bad = self._act_residual(live)
+            bad = self._act_residual()
         self._nonfinite = bad
         self._step_gusts()
         self.step_count += 1
 
-    def _act_residual(self, live):
-        wl = self.world
-        docked = wl.docked
-        for k, sw in enumerate(self.software):
-            # a released module still on the quadcopter law flies half the collective of its
-            # mixer rows: twice the residual adds residual_scale T_h a0 to its own collective
-            released_quad = ~docked & (sw.mode != BICOPTER)
-            sw.residual[:, 0] = np.where(released_quad, 2.0, 1.0) * self._thrust[:, k]
-            sw.residual[:, 1:3] = self._tau[:, k]
+    def _act_residual(self):
+        # a released module still on the quadcopter law flies half the collective of its mixer
+        # rows: twice the residual adds residual_scale T_h a0 to its own collective (set_residuals)
+        (f0, i0, _, _), (f1, i1, _, _) = (sw.firmware for sw in self.software)
+        KN.set_residuals(self.world.docked.view(np.uint8), self.done, self._thrust, self._tau, f0, i0, f1, i1, BICOPTER,
+                         FW.F_RES, FW.I_MODE, self._enable)
         # each module's flight software runs compiled inside the control period with the agent's
         # residual held: docked, on the quadcopter's board of its slot; split, on its own module body
         # (module k of robot r is module-rig row 2 r + k); done agents' motors are off
-        fw = tuple(zip(*(sw.firmware for sw in self.software)))
-        self._enable[:] = live.reshape(-1, 1)
-        return wl.step_compiled(FW.firmware_period, (*fw, *self._quad_boards),
-                                (*fw, self._module_sel, self._module_row, self._enable))
+        return self.world.step_compiled(FW.firmware_period, self._fw_quad_args, self._fw_module_args)
 
     def _step_gusts(self) -> None:
         wind = self.weather.step_gusts()
@@ -828,31 +836,27 @@ class MultiAgentTaskCore:
     def evaluate(self) -> None:
         """Reward terms and flags of every agent from the true state (after :meth:`act`)."""
         wl = self.world
-        steps = np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count
         if self.redock:
             self._latch()
-        docked = wl.docked.view(np.uint8)
-        KN.references(steps, docked, self.split_at, self.split_done_t, self.hover, self.goal, self.module_dz,
-                      self.quad_tab, self.mod_tab, self.cs, self.ref)
         # collisions are possible only between split modules or between robots of one arena
         collision = wl.collisions(self.K) if (self.K > 1 or not wl.docked.all()) else self._no_collision
-        KN.evaluate(steps, docked, wl.module_alive, wl.quad.sim.state, wl.modules.sim.state, self.ref, self.action,
-                    wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, collision, self.done,
-                    self.cs, self.tc, self._terms)
-        tm = self._terms
-        if self.redock:
-            now = self._docked_now
-            tm[now, :, T_DOCKING] = DOCKING_BONUS
-            tm[now, :, T_REWARD] += DOCKING_BONUS
-            tm[np.isfinite(self.dock_done_t), :, T_REDOCKED] = 1.0
-        self.reward = tm[..., T_REWARD]
-        self.terminated = tm[..., T_TERM] > 0.0
-        self.truncated = tm[..., T_TRUNC] > 0.0
-        self.done |= self.terminated | self.truncated
+        R = self.R
+        # fresh flag arrays each step (callers may keep the last step's)
+        terminated = np.empty((R, N_MODULES), dtype=bool)
+        truncated = np.empty((R, N_MODULES), dtype=bool)
+        # references, terms, the re-docking bonus, the flags and the done latch in one compiled pass
+        n_gone = KN.evaluate_step(
+            self.step_count, self.K, wl.docked.view(np.uint8), wl.module_alive, self.split_at, self.split_done_t,
+            self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, wl.quad.sim.state, wl.modules.sim.state,
+            self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, collision, self.done,
+            self._docked_now, self.dock_done_t, DOCKING_BONUS, self.cs, self.tc, self.ref, self._terms, terminated,
+            truncated, self._gone)
+        self.reward = self._terms[..., T_REWARD]
+        self.terminated = terminated
+        self.truncated = truncated
         # a module that ended after the split leaves the simulation (its partner flies on)
-        gone = self.terminated & ~wl.docked[:, None] & wl.module_alive
-        if gone.any():
-            r, k = np.nonzero(gone)
+        if n_gone:
+            r, k = np.nonzero(self._gone)
             wl.remove_modules(r, k)
 
     def _latch(self) -> None:
@@ -895,30 +899,37 @@ class MultiAgentTaskCore:
         """Observation of every agent from the world's measurement (call after reset / evaluate);
         with ``worlds`` only those arenas are sampled and observed (arenas just reset)."""
         wl = self.world
-        robots = self._all_robots if worlds is None else self.robots_of(worlds)
-        meas = wl.measure(None if worlds is None else robots)
-        steps = np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count
+        if worlds is None:
+            robots = self._all_robots
+            meas = wl.measure(None)
+        else:
+            robots = self.robots_of(worlds)
+            meas = wl.measure(robots)
+        docked = wl.docked.view(np.uint8)
+        ref_src = self._no_ref
         if self.baseline:
-            KN.references(steps, wl.docked.view(np.uint8), self.split_at, self.split_done_t, self.hover, self.goal,
-                          self.module_dz, self.quad_tab, self.mod_tab, self.cs, self._ref_now)
+            # the references of the observed robots (the others' are those of their last sense: same step)
+            KN.references_rows(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover,
+                               self.goal, self.module_dz, self.quad_tab, self.mod_tab, self.cs, self._ref_now)
+            ref_src = self._ref_now
             if self.residual_acceleration:
                 self._hold(meas)  # the next act ticks the baseline on it, once the residual is known
             else:
                 self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
         # agents done before this step get no further observations (kept inert at 0); an agent
         # that ended in this step still sees its final observation
-        silent = self.done & ~(self.terminated | self.truncated)
-        KN.observe(robots, steps, wl.docked.view(np.uint8), self.split_at, self.split_done_t, self.hover, self.goal,
-                   self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position, meas.velocity,
-                   meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd, self.base_norm, silent,
-                   self.ref, self._obs64)
-        self.obs[robots] = self._obs64[robots]
+        KN.observe_step(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover, self.goal,
+                        self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position,
+                        meas.velocity, meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd,
+                        self.base_norm, self.done, self.terminated, self.truncated, ref_src, self.ref, self._obs64,
+                        self.obs)
 
     def _hold(self, meas: Measurement) -> None:
         """Keep a copy of this sense's module views (every row: the world recomputes them all) for
         the act-time baseline tick of ``residual_acceleration``."""
-        for f in _HELD_FIELDS:
-            getattr(self._held, f)[...] = getattr(meas, f)
+        h = self._held
+        KN.hold_views(meas.position, meas.velocity, meas.rotation, meas.xi, meas.gyro, meas.psi, meas.psi_boards,
+                      h.position, h.velocity, h.rotation, h.xi, h.gyro, h.psi, h.psi_boards)
 
     def _run_baseline(self, meas: Measurement, ref: np.ndarray, robots=None) -> None:
         """The built-in per-module baseline's ground-station tick (residual action types; with
@@ -926,25 +937,27 @@ class MultiAgentTaskCore:
         (R, 2, 9), and its command (T, tau) (the observation's baseline entries)."""
         wl = self.world
         rows = self._all_robots if robots is None else np.asarray(robots, dtype=np.int64)
-        docked = wl.docked[rows]
-        rest = np.where(docked, self.rest_quad, self.rest_module)
+        n = rows.shape[0]
+        docked = wl.docked.view(np.uint8)
         # a re-docked robot holds the heading it docked at (its yaw is wherever the spins left it)
-        yaw_d = np.ascontiguousarray(self.dock_yaw[rows]) if self.redock else None
+        dock_yaw = self.dock_yaw if self.redock else self._no_ref.reshape(-1)
         for k, sw in enumerate(self.software):
-            pos = meas.position[rows, k]
-            gyro = meas.gyro[rows, k:k + 1]
-            armed = arming(self.armed[rows, k], ref[rows, k, 2], pos[:, 2], rest)
-            self.armed[rows, k] = armed
-            # ModuleFlightSoftware's ground tick on this module's view (the detector reads its own gyro)
-            sw.tick_rows(rows, pos, meas.velocity[rows, k], meas.rotation[rows, k], meas.xi[rows, k], gyro,
-                         np.ascontiguousarray(ref[rows, k]), gyro_z=gyro[:, 0, 2].copy(),
-                         armed=np.ascontiguousarray(armed), placeholder=False, yaw_d=yaw_d)
-            bic = sw.mode[rows] == BICOPTER
+            # this module's view and reference, one contiguous row each, and the operator's arming
+            # rule (arming(), compiled) on its armed flags
+            b = self._tick_in[k]
+            KN.baseline_inputs(rows, k, docked, self.armed, ref, meas.position, meas.velocity, meas.rotation, meas.xi,
+                               meas.gyro, self.rest_quad, self.rest_module, TOUCHDOWN_HEIGHT, dock_yaw, b["pos"],
+                               b["vel"], b["rot"], b["xi"], b["gyro"], b["gz"], b["ref"], b["armed"], b["yaw"])
+            # ModuleFlightSoftware's ground tick on this module's view (the detector reads its own gyro);
+            # a non-finite input raises there, naming it
+            sw.tick_arrays(rows, b["pos"][:n], b["vel"][:n], b["rot"][:n], b["xi"][:n], b["gyro"][:n], b["gz"][:n],
+                           b["ref"][:n], b["yaw"][:n] if self.redock else self._yaw0, b["armed"][:n], self._no_body,
+                           False)
             # split, the quadcopter law's T is scaled to this module (x 2 m_module / m_quad) and
             # its mixer rows fly half of it: the module's own collective is T m_module / m_quad
-            share = np.where(docked, 1.0, self.modules[k].mass / self.params.mass)
-            self.base_cmd[rows, k, 0] = np.where(bic, sw.T[rows], sw.last_T[rows] * share)
-            self.base_cmd[rows, k, 1:] = np.where(bic[:, None], sw.tau[rows], sw.last_M[rows, 0:2])
+            f, i, _, _ = sw.firmware
+            KN.baseline_command(rows, k, docked, f, i, self.modules[k].mass / self.params.mass, BICOPTER, self._fw_offs,
+                                self.base_cmd)
 
 
 _HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi", "psi_boards")
