@@ -181,6 +181,14 @@ def test_bench_quick_runs():
              if "us/env-step" in ln}
     for part in ("physics", "control period (physics + firmware)", "sensors", "env.step"):
         assert parts[f"part Bicopter-v0 residual N=1 {part}"] > 0.0, (part, r.stdout)
+        assert parts[f"part marl parallel_env residual split=never N=1 {part}"] > 0.0, (part, r.stdout)
+    for part in ("firmware (control period less physics)", "task (+ ground tick)", "shell"):
+        assert f"part Bicopter-v0 residual N=1 {part}" in parts, (part, r.stdout)
+    # a line per target of issue 19
+    from splitflyer_env.bench_compare import targets
+
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("target ")]
+    assert len(lines) == len(targets()) and "env Bicopter-v0 thrust_torque env-steps/s: " in lines[3], r.stdout
     assert "error" not in r.stderr.lower(), r.stderr
     # negative control: an unknown flag is refused
     bad = _python(["-m", "splitflyer_env.bench", "--quik"], check=False)
