@@ -511,9 +511,11 @@ class MultiAgentTaskCore:
         self._no_ref = np.zeros((0, N_MODULES, 9))  # observe_step: compute the references
         # the baseline's ground-tick inputs, one C-contiguous block per module (rows first), and the firmware
         # slots the compiled calls read (passed, not imported into the kernels: their caches stay valid)
-        self._tick_in = tuple(dict(pos=np.zeros((R, 3)), vel=np.zeros((R, 3)), rot=np.zeros((R, 3, 3)),
-                                   xi=np.zeros((R, 2)), gyro=np.zeros((R, 1, 3)), gz=np.zeros(R), ref=np.zeros((R, 9)),
-                                   armed=np.zeros(R, dtype=bool), yaw=np.zeros(R)) for _ in range(N_MODULES))
+        # (position, velocity, rotation, xi, gyro, yaw rate, reference, armed, yaw set point)
+        self._tick_in = tuple((np.zeros((R, 3)), np.zeros((R, 3)), np.zeros((R, 3, 3)), np.zeros((R, 2)),
+                               np.zeros((R, 1, 3)), np.zeros(R), np.zeros((R, 9)), np.zeros(R, dtype=bool), np.zeros(R))
+                              for _ in range(N_MODULES))
+        self._share = tuple(m.mass / p.mass for m in self.modules)  # a module's share of the quad law's collective
         self._yaw0 = np.zeros(1)  # yaw set point 0 (every schedule but the re-docking ones)
         self._no_body = np.zeros((0, 3, 3))  # no quad-frame rotation given to the ground tick
         self._fw_offs = np.array([FW.F_T, FW.F_TAU, FW.F_LAST_T, FW.F_LAST_M, FW.I_MODE], dtype=np.int64)
@@ -946,18 +948,16 @@ class MultiAgentTaskCore:
             # rule (arming(), compiled) on its armed flags
             b = self._tick_in[k]
             KN.baseline_inputs(rows, k, docked, self.armed, ref, meas.position, meas.velocity, meas.rotation, meas.xi,
-                               meas.gyro, self.rest_quad, self.rest_module, TOUCHDOWN_HEIGHT, dock_yaw, b["pos"],
-                               b["vel"], b["rot"], b["xi"], b["gyro"], b["gz"], b["ref"], b["armed"], b["yaw"])
+                               meas.gyro, self.rest_quad, self.rest_module, TOUCHDOWN_HEIGHT, dock_yaw, *b)
+            pos, vel, rot, xi, gyro, gz, r, armed, yaw = b if n == self.R else (a[:n] for a in b)
             # ModuleFlightSoftware's ground tick on this module's view (the detector reads its own gyro);
             # a non-finite input raises there, naming it
-            sw.tick_arrays(rows, b["pos"][:n], b["vel"][:n], b["rot"][:n], b["xi"][:n], b["gyro"][:n], b["gz"][:n],
-                           b["ref"][:n], b["yaw"][:n] if self.redock else self._yaw0, b["armed"][:n], self._no_body,
-                           False)
+            sw.tick_arrays(rows, pos, vel, rot, xi, gyro, gz, r, yaw if self.redock else self._yaw0, armed,
+                           self._no_body, False)
             # split, the quadcopter law's T is scaled to this module (x 2 m_module / m_quad) and
             # its mixer rows fly half of it: the module's own collective is T m_module / m_quad
             f, i, _, _ = sw.firmware
-            KN.baseline_command(rows, k, docked, f, i, self.modules[k].mass / self.params.mass, BICOPTER, self._fw_offs,
-                                self.base_cmd)
+            KN.baseline_command(rows, k, docked, f, i, self._share[k], BICOPTER, self._fw_offs, self.base_cmd)
 
 
 _HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi", "psi_boards")

@@ -12,6 +12,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..envs.config import check_known, check_seed
+from ..task.terms import T_REWARD, T_TERM, T_TRUNC
+from . import _kernels as KN
 from .core import TERM_FLAGS, TERM_FLOATS, MultiAgentTaskCore, agent_names, make_multiagent_config
 from .tasks import task_env_kwargs
 
@@ -19,6 +21,20 @@ RENDER_MODES = ["human", "rgb_array"]
 _INFO_KEYS = tuple(k for k, _ in TERM_FLOATS)
 _FLAG_KEYS = tuple(k for k, _ in TERM_FLAGS)
 _FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def _info_builder():
+    """``info(mode, time, row)``: a step's info dict of one agent from its term row ``row`` (a list):
+    ``mode``, ``time``, then the terms (floats) and flags (``row[slot] > 0.0``) of
+    :data:`~.core.TERM_FLOATS` / :data:`~.core.TERM_FLAGS`, in that order. Built as one dict
+    display from those tables (a step builds one per agent: this is several times faster than a
+    loop over the keys)."""
+    items = ["'mode': mode", "'time': time", *(f"{k!r}: row[{i}]" for k, i in TERM_FLOATS),
+             *(f"{k!r}: row[{i}] > 0.0" for k, i in TERM_FLAGS)]
+    return eval("lambda mode, time, row: {" + ", ".join(items) + "}")  # noqa: S307 - our own key tables only
+
+
+_step_info = _info_builder()
 
 
 def config_arg_names() -> list[str]:
@@ -42,6 +58,7 @@ class SplitFlyerParallelEnv(ParallelEnv):
         self.possible_agents = agent_names(self.config.num_robots)
         self.agents: list[str] = []
         self._slot = {a: divmod(i, 2) for i, a in enumerate(self.possible_agents)}
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}  # row 2 r + k of the (R, 2, ...) arrays
         core = self._core
         self._obs_space = spaces.Box(-np.inf, np.inf, (core.obs_dim,), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (core.act_dim,), dtype=np.float32)
@@ -146,11 +163,27 @@ class SplitFlyerParallelEnv(ParallelEnv):
                 raise ValueError(f"unknown agent(s) {unknown}; agents are {self.possible_agents}")
             raise ValueError(f"action given for agent(s) {extra} that are done (not in env.agents)")
         core = self._core
+        shape = (core.act_dim,)
+        u = np.zeros((core.R, 2, core.act_dim))
+        rows = u.reshape(2 * core.R, core.act_dim)
+        index = self._index
+        for a, v in actions.items():
+            # float32 / float64 arrays are cast exactly by the assignment (as np.asarray(v, float64) would)
+            arr = v if type(v) is np.ndarray and v.dtype in _FLOAT_DTYPES else np.asarray(v, dtype=np.float64)
+            if arr.shape != shape:
+                return self._checked_actions(actions)  # raises, naming the first bad agent
+            rows[index[a]] = arr
+        if not KN.all_finite(u):
+            return self._checked_actions(actions)
+        return u
+
+    def _checked_actions(self, actions) -> np.ndarray:
+        """The actions agent by agent, raising ``ValueError`` at the first wrong shape or non-finite one."""
+        core = self._core
         act_dim = core.act_dim
         u = np.zeros((core.R, 2, act_dim))
         slot = self._slot
         for a, v in actions.items():
-            # float32 / float64 arrays are cast exactly by the assignment (as np.asarray(v, float64) would)
             arr = v if type(v) is np.ndarray and v.dtype in _FLOAT_DTYPES else np.asarray(v, dtype=np.float64)
             if arr.shape != (act_dim,):
                 raise ValueError(f"action of agent {a!r} must have shape ({act_dim},), got {arr.shape}")
@@ -168,32 +201,26 @@ class SplitFlyerParallelEnv(ParallelEnv):
         core.act(self._actions(actions))
         core.evaluate()
         core.sense()
+        R2 = 2 * core.R
+        # every agent's term row (reward, terms, flags: core.reward / terminated / truncated are its columns)
+        rows = core.term_rows.reshape(R2, -1).tolist()
+        obs_rows = core.obs.reshape(R2, -1)
+        # per robot its mode; the arena's task time (one arena: step_count[0])
+        modes = ["docked" if d else "split" for d in core.world.docked.tolist()]
+        time = float(core.step_count.tolist()[0] * core.dt)
         obs, rew, term, trunc, infos = {}, {}, {}, {}, {}
-        R = core.R
-        rewards = core.reward.reshape(2 * R).tolist()
-        terms = core.terminated.reshape(2 * R).tolist()
-        truncs = core.truncated.reshape(2 * R).tolist()
-        rows = core.term_rows.reshape(2 * R, -1).tolist()
-        obs_rows = core.obs.reshape(2 * R, -1)
-        # per robot: its mode and its arena's task time (as _info computes them)
-        docked = core.world.docked.tolist()
-        steps = core.step_count.tolist()
-        K, dt = core.K, core.dt
+        ended = False
         for a in self.agents:
-            r, k = self._slot[a]
-            i = 2 * r + k
-            obs[a] = obs_rows[i].copy()
-            rew[a] = rewards[i]
-            term[a] = terms[i]
-            trunc[a] = truncs[i]
+            i = self._index[a]
             row = rows[i]
-            info = {"mode": "docked" if docked[r] else "split", "time": float(steps[r // K] * dt)}
-            for key, j in TERM_FLOATS:
-                info[key] = row[j]
-            for key, j in TERM_FLAGS:
-                info[key] = row[j] > 0.0
-            infos[a] = info
-        self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
+            obs[a] = obs_rows[i].copy()
+            rew[a] = row[T_REWARD]
+            te = term[a] = row[T_TERM] > 0.0
+            tr = trunc[a] = row[T_TRUNC] > 0.0
+            ended = ended or te or tr
+            infos[a] = _step_info(modes[i >> 1], time, row)
+        if ended:
+            self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         if self.render_mode == "human":
             self.render()
         return obs, rew, term, trunc, infos
