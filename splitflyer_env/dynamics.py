@@ -561,7 +561,10 @@ _R_FW = _R_VB + 3  # world force and torque outside the propellers (with contact
 _R_P = _R_FW + 6  # per-world parameters: wp[:WP_ROTORS + 4 n_rotors]
 _R_EXT = _R_P + WP_ROTORS + 4 * 4  # wind, external force and torque
 _R_U = _R_EXT + EXT_SIZE  # the held motor commands
-_R_NEW = _R_U + 4  # the step's result before it is committed
+_R_PX = _R_U + 4  # the optional effects' per-world constants, wp[wp_extra(n_rotors) + WPX_*]
+_R_WRS = _R_PX + WPX_SIZE  # rotor speeds of the stage state (rotor inertia, speed-scaled drag)
+_R_K = _R_WRS + 4  # body-frame total angular momentum K = I Omega + h_r at the step's start (rotor inertia)
+_R_NEW = _R_K + 3  # the step's result before it is committed
 _R_ALIVE = _R_NEW + NS_MAX  # 1: stepping; 0: turned non-finite this call (frozen, as step_world's break)
 _R_OK = _R_ALIVE + 1  # 1: this step's result is finite and sane
 _R_NEAR = _R_OK + 1  # 1: this step's result is within reach of the ground
@@ -571,8 +574,11 @@ SOA_SIZE = SOA_ROWS * BLOCK
 
 
 @_jit
-def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach):
-    """world_deriv of the stage state (rows _R_T) into rows _R_D, for every lane (default rotor model)."""
+def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach,
+               speed_drag, rotors, asym):
+    """world_deriv of the stage state (rows _R_T) into rows _R_D, for every lane; with ``speed_drag`` or
+    ``rotors``, rows _R_WRS hold the stage state's rotor speeds; with ``rotors``, rows _R_D[10:13] are
+    K_dot = tau - Omega x K (world_deriv's momentum form)."""
     B = BLOCK
     any_near = 0
     for j in range(B):
@@ -637,9 +643,16 @@ def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, cont
             vix = vbx + (wy * lz - wz * ly)
             viy = vby + (wz * lx - wx * lz)
             viz = vbz + (wx * ly - wy * lx)
-            fx = -dh * vix
-            fy = -dh * viy
-            fz = thrust - dv * viz
+            if speed_drag:
+                # drag per rad/s of rotor speed, equal to (D_h, D_v) at the hover rotor speed
+                scale = S[(_R_WRS + i) * B + j] * S[(_R_PX + WPX_INV_WHOVER) * B + j]
+                fx = -(dh * scale) * vix
+                fy = -(dh * scale) * viy
+                fz = thrust - (dv * scale) * viz
+            else:
+                fx = -dh * vix
+                fy = -dh * viy
+                fz = thrust - dv * viz
             S[(_R_WR + 0) * B + j] += fx
             S[(_R_WR + 1) * B + j] += fy
             S[(_R_WR + 2) * B + j] += fz
@@ -732,25 +745,78 @@ def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, cont
         L0 = S[I * B + j] * wx + S[(I + 1) * B + j] * wy + S[(I + 2) * B + j] * wz
         L1 = S[(I + 3) * B + j] * wx + S[(I + 4) * B + j] * wy + S[(I + 5) * B + j] * wz
         L2 = S[(I + 6) * B + j] * wx + S[(I + 7) * B + j] * wy + S[(I + 8) * B + j] * wz
-        e0 = tb0 - (wy * L2 - wz * L1)
-        e1 = tb1 - (wz * L0 - wx * L2)
-        e2 = tb2 - (wx * L1 - wy * L0)
-        J = _R_P + WP_IINV
-        S[(_R_D + 10) * B + j] = S[J * B + j] * e0 + S[(J + 1) * B + j] * e1 + S[(J + 2) * B + j] * e2
-        S[(_R_D + 11) * B + j] = S[(J + 3) * B + j] * e0 + S[(J + 4) * B + j] * e1 + S[(J + 5) * B + j] * e2
-        S[(_R_D + 12) * B + j] = S[(J + 6) * B + j] * e0 + S[(J + 7) * B + j] * e1 + S[(J + 8) * B + j] * e2
+        if rotors:
+            hr = 0.0
+            for i in range(nr):
+                hr -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
+            K2 = L2 + hr * S[(_R_PX + WPX_IR) * B + j]
+            S[(_R_D + 10) * B + j] = tb0 - (wy * K2 - wz * L1)
+            S[(_R_D + 11) * B + j] = tb1 - (wz * L0 - wx * K2)
+            S[(_R_D + 12) * B + j] = tb2 - (wx * L1 - wy * L0)
+        else:
+            e0 = tb0 - (wy * L2 - wz * L1)
+            e1 = tb1 - (wz * L0 - wx * L2)
+            e2 = tb2 - (wx * L1 - wy * L0)
+            J = _R_P + WP_IINV
+            S[(_R_D + 10) * B + j] = S[J * B + j] * e0 + S[(J + 1) * B + j] * e1 + S[(J + 2) * B + j] * e2
+            S[(_R_D + 11) * B + j] = S[(J + 3) * B + j] * e0 + S[(J + 4) * B + j] * e1 + S[(J + 5) * B + j] * e2
+            S[(_R_D + 12) * B + j] = S[(J + 6) * B + j] * e0 + S[(J + 7) * B + j] * e1 + S[(J + 8) * B + j] * e2
+    if asym:
+        for i in range(nr):
+            for j in range(B):
+                inv_up = 1.0 / S[(_R_PX + WPX_TAU_UP) * B + j]
+                inv_down = 1.0 / S[(_R_PX + WPX_TAU_DOWN) * B + j]
+                fmax = S[(_R_P + WP_FMAX) * B + j]
+                cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
+                d = cmd - S[(_R_T + STATE_DIM + i) * B + j]
+                S[(_R_D + STATE_DIM + i) * B + j] = d * (inv_up if d > 0.0 else inv_down)
+    else:
+        for i in range(nr):
+            for j in range(B):
+                inv_tau = 1.0 / S[(_R_P + WP_TAU) * B + j]
+                fmax = S[(_R_P + WP_FMAX) * B + j]
+                cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
+                S[(_R_D + STATE_DIM + i) * B + j] = (cmd - S[(_R_T + STATE_DIM + i) * B + j]) * inv_tau
+
+
+@_jit
+def _soa_rotor_speeds(S, src, nr, f0):
+    """Rows _R_WRS = :func:`rotor_speed` of the thrusts in rows ``src + STATE_DIM + i`` (rotor_speeds)."""
+    B = BLOCK
     for i in range(nr):
         for j in range(B):
-            inv_tau = 1.0 / S[(_R_P + WP_TAU) * B + j]
-            fmax = S[(_R_P + WP_FMAX) * B + j]
-            cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
-            S[(_R_D + STATE_DIM + i) * B + j] = (cmd - S[(_R_T + STATE_DIM + i) * B + j]) * inv_tau
+            # rotor_speed's three branches, each evaluated and one selected (so the lanes vectorise)
+            f = S[(src + STATE_DIM + i) * B + j]
+            kf = S[(_R_PX + WPX_KF) * B + j]
+            high = math.sqrt(f / kf)
+            s = f / f0
+            low = math.sqrt(f0 / kf) * s * (1.5 - 0.5 * s)
+            S[(_R_WRS + i) * B + j] = high if f >= f0 else (0.0 if f <= 0.0 else low)
+
+
+@_jit
+def _soa_rates_from_momentum(S, dst, nr, c, src):
+    """Rows ``dst + 10..12`` = I^-1 (K + c k - h_r e_3), K in rows _R_K, k in rows ``src + 10..12``, h_r from
+    rows _R_WRS (step_world's _set_rates_from_momentum of kx + c k[10], ky + c k[11], kz + c k[12])."""
+    B = BLOCK
+    for j in range(B):
+        kx = S[_R_K * B + j] + c * S[(src + 10) * B + j]
+        ky = S[(_R_K + 1) * B + j] + c * S[(src + 11) * B + j]
+        kz = S[(_R_K + 2) * B + j] + c * S[(src + 12) * B + j]
+        h = 0.0
+        for i in range(nr):
+            h -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
+        kz -= h * S[(_R_PX + WPX_IR) * B + j]
+        J = _R_P + WP_IINV
+        S[(dst + 10) * B + j] = S[J * B + j] * kx + S[(J + 1) * B + j] * ky + S[(J + 2) * B + j] * kz
+        S[(dst + 11) * B + j] = S[(J + 3) * B + j] * kx + S[(J + 4) * B + j] * ky + S[(J + 5) * B + j] * kz
+        S[(dst + 12) * B + j] = S[(J + 6) * B + j] * kx + S[(J + 7) * B + j] * ky + S[(J + 8) * B + j] * kz
 
 
 @_jit
 def soa_supported(gp):
-    """Whether the block path models ``gp``'s physics (else every world takes step_world)."""
-    return not (gp[GP_ROTOR_INERTIA] > 0.0 or gp[GP_ROTOR_DRAG] > 0.0 or gp[GP_ASYM_LAG] > 0.0)
+    """Whether the block path models ``gp``'s physics (every PhysicsModel effect now; kept as the one switch)."""
+    return True
 
 
 @_jit
@@ -792,6 +858,8 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
             S[(_R_EXT + r) * B + j] = ext[w, r]
         for r in range(nr):
             S[(_R_U + r) * B + j] = u[w, r]
+        for r in range(WPX_SIZE):
+            S[(_R_PX + r) * B + j] = wp[w, np_ + r]
         S[_R_ALIVE * B + j] = 1.0
     mass_g = gp[GP_G]
     ge = gp[GP_GE]
@@ -800,6 +868,11 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     ge_zmin = gp[GP_GE_ZMIN]
     ground = gp[GP_GROUND] > 0.0
     k_c, b_c, mu, v_eps, reach = gp[GP_KC], gp[GP_BC], gp[GP_MU], gp[GP_VEPS], gp[GP_REACH]
+    rotors = gp[GP_ROTOR_INERTIA] > 0.0  # integrate K = I Omega + h_r instead of Omega (module docstring)
+    speed_drag = gp[GP_ROTOR_DRAG] > 0.0
+    speeds = rotors or speed_drag  # rows _R_WRS hold the rotor speeds of the stage state
+    asym = gp[GP_ASYM_LAG] > 0.0
+    f0 = gp[GP_F0]
     n_feet = feet.shape[0]
     impact = np.zeros(B)
     h_half = 0.5 * dt
@@ -811,36 +884,78 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         for j in range(B):
             S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j]
     for _ in range(n_steps):
+        if speeds:
+            _soa_rotor_speeds(S, _R_X, nr, f0)
+        if rotors:
+            I = _R_P + WP_I
+            for j in range(B):
+                w10 = S[(_R_X + 10) * B + j]
+                w11 = S[(_R_X + 11) * B + j]
+                w12 = S[(_R_X + 12) * B + j]
+                S[_R_K * B + j] = S[I * B + j] * w10 + S[(I + 1) * B + j] * w11 + S[(I + 2) * B + j] * w12
+                S[(_R_K + 1) * B + j] = S[(I + 3) * B + j] * w10 + S[(I + 4) * B + j] * w11 + S[(I + 5) * B + j] * w12
+                h = 0.0
+                for i in range(nr):
+                    h -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
+                S[(_R_K + 2) * B + j] = (S[(I + 6) * B + j] * w10 + S[(I + 7) * B + j] * w11 + S[(I + 8) * B + j] * w12
+                                         + h * S[(_R_PX + WPX_IR) * B + j])
         # the four RK4 stages, k_s in rows _R_D in turn; rows _R_ACC gather k1 + 2 k2 + 2 k3 + k4 in
         # step_world's order, and stage s > 0 evaluates at x + h k_s, h = (dt/2, dt/2, dt)
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
+                   speed_drag, rotors, asym)
         for r in range(ns):
             for j in range(B):
                 d = S[(_R_D + r) * B + j]
                 S[(_R_ACC + r) * B + j] = d
                 S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        if speeds:
+            _soa_rotor_speeds(S, _R_T, nr, f0)
+        if rotors:
+            _soa_rates_from_momentum(S, _R_T, nr, h_half, _R_D)
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
+                   speed_drag, rotors, asym)
         for r in range(ns):
             for j in range(B):
                 d = S[(_R_D + r) * B + j]
                 S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
                 S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        if speeds:
+            _soa_rotor_speeds(S, _R_T, nr, f0)
+        if rotors:
+            _soa_rates_from_momentum(S, _R_T, nr, h_half, _R_D)
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
+                   speed_drag, rotors, asym)
         for r in range(ns):
             for j in range(B):
                 d = S[(_R_D + r) * B + j]
                 S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
                 S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + dt * d
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach)
+        if speeds:
+            _soa_rotor_speeds(S, _R_T, nr, f0)
+        if rotors:
+            _soa_rates_from_momentum(S, _R_T, nr, dt, _R_D)
+        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
+                   speed_drag, rotors, asym)
         # the step's result, and whether it is finite and sane (splitflyer_env.limits), per lane
         for j in range(B):
             S[_R_OK * B + j] = S[_R_ALIVE * B + j]
         for r in range(ns):
             for j in range(B):
-                v = S[(_R_X + r) * B + j] + c6 * (S[(_R_ACC + r) * B + j] + S[(_R_D + r) * B + j])
+                a = S[(_R_ACC + r) * B + j] + S[(_R_D + r) * B + j]
+                S[(_R_ACC + r) * B + j] = a
+                v = S[(_R_X + r) * B + j] + c6 * a
                 S[(_R_NEW + r) * B + j] = v
                 if not math.isfinite(v):
                     S[_R_OK * B + j] = 0.0
+        if rotors:
+            # the rates of the step's momentum, at the step's rotor speeds (a lane already non-finite
+            # is dead whatever they are, as step_world skips them then)
+            _soa_rotor_speeds(S, _R_NEW, nr, f0)
+            _soa_rates_from_momentum(S, _R_NEW, nr, c6, _R_ACC)
+            for r in range(10, 13):
+                for j in range(B):
+                    if not math.isfinite(S[(_R_NEW + r) * B + j]):
+                        S[_R_OK * B + j] = 0.0
         n_dead = 0
         n_near = 0
         for j in range(B):

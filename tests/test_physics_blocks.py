@@ -4,8 +4,9 @@
 worlds (:func:`~splitflyer_env.dynamics.step_block`); ``step_world`` is the per-world kernel it
 must reproduce exactly: same state, diagnostics, status and platform rows after every call, in
 every regime the block models (contact, both ground-effect laws, wind and external wrenches,
-per-world parameters, blow-ups) and those it hands to ``step_world`` (launch platform, inactive
-worlds, the optional rotor effects), for full and partial blocks, serial and parallel builds.
+per-world parameters, blow-ups, every optional effect of ``PhysicsModel``) and those it hands to
+``step_world`` (launch platform, inactive worlds), for full and partial blocks, serial and parallel
+builds.
 """
 
 from __future__ import annotations
@@ -95,10 +96,16 @@ def test_blocks_equal_step_world(vehicle, ge_model, n):
     _assert_same(ref, _run(d.step_worlds_parallel, sim, u))
 
 
-def test_optional_rotor_effects_take_step_world():
-    sim, u = _worlds("quadcopter", "cheeseman_bennett", True, 24, seed=3)
-    assert not d.soa_supported(sim._gp)
-    _assert_same(_run(_one_by_one, sim, u), _run(d.step_worlds_parallel, sim, u))
+@pytest.mark.parametrize("vehicle", ["bicopter", "quadcopter"])
+@pytest.mark.parametrize("n", [8, 29])
+def test_blocks_equal_step_world_full_model(vehicle, n):
+    """Every PhysicsModel effect on: rotor momentum (the momentum form), speed-scaled drag, asymmetric lag,
+    Cheeseman-Bennett ground effect, release with ground effect (platform worlds)."""
+    sim, u = _worlds(vehicle, "cheeseman_bennett", True, n, seed=100 + n)
+    assert sim._gp[d.GP_ROTOR_INERTIA] and sim._gp[d.GP_ROTOR_DRAG] and sim._gp[d.GP_ASYM_LAG]
+    ref = _run(_one_by_one, sim, u)
+    _assert_same(ref, _run(d.step_worlds_serial, sim, u))
+    _assert_same(ref, _run(d.step_worlds_parallel, sim, u))
 
 
 def test_block_comparison_can_fail():
