@@ -186,11 +186,29 @@ class FlightRig:
         self._anoise = np.zeros((n, self._ticks, self.n_imu, 3)) if self._onboard_att else self._gnoise
         self._mnoise = np.zeros((n, 6))
         # the measurement of every world that :meth:`_measure_all` overwrites in place
-        self._meas = Measurement(np.zeros((n, 3)), self._vel, np.zeros((n, 3, 3)), np.zeros((n, 2)), self._gyro,
-                                 np.zeros(n), self._psi)
+        self._meas = m = Measurement(np.zeros((n, 3)), self._vel, np.zeros((n, 3, 3)), np.zeros((n, 2)), self._gyro,
+                                     np.zeros(n), self._psi)
+        # the kernels' arguments where they draw their own noise, in their order (every array is
+        # the rig's or the simulator's own, never rebound: a snapshot restores them in place)
+        self._fast_period = self._fast_compiled = self._fast_measure = None
+        if self._per_world:
+            sim, streams = self.sim, self.rng.state
+            est = (sim.active, self._est_on, self._anoise, self._acc_bias, self.board_position, self._v_prev,
+                   self._w_prev, self._accel, self._q_est, self._int_fb, streams)
+            self._fast_period = (sim.state, self._gnoise, self._ticks, self._subs, self._sp, self._bias, self._gyro,
+                                 self._psi, self.arm_length, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat,
+                                 sim._diag, sim._status, self._ucmd, *est)
+            self._fast_compiled = (sim.state, self._gnoise, self._ticks, self._subs, self._sp, self._bias, self._gyro,
+                                   self._psi, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag,
+                                   sim._status, self._ucmd, *est)
+            self._fast_measure = (sim.state, self._all, self._mnoise, self._sp, self._heads, self._pos_buf,
+                                  self._rot_buf, self._psi_hist, self._psi, self.board_yaw, self._last_pos, self._vel,
+                                  self._fresh, m.position, m.rotation, m.xi, streams, m.psi)
 
-    # scratch (noise blocks, the in-place measurement): rewritten before every read, not state
-    _STATE_CONSTANTS = ("_gnoise", "_anoise", "_mnoise", "_meas", "_no_streams")
+    # scratch (noise blocks, the in-place measurement) and the kernels' argument tuples (views of
+    # the state, not copies): rewritten before every read or rebuilt with the rig, not state
+    _STATE_CONSTANTS = ("_gnoise", "_anoise", "_mnoise", "_meas", "_no_streams", "_fast_period", "_fast_compiled",
+                        "_fast_measure")
 
     def _streams(self):
         """The per-world stream states the kernels draw from, or None (draw the blocks here)."""
@@ -369,16 +387,10 @@ class FlightRig:
         ``velocity``, ``gyro`` and ``psi_boards`` are the rig's live state (read it, do not keep
         or write it). Falls back to :meth:`measure` where the kernel cannot draw the noise
         itself or the boards run their own attitude estimators."""
-        streams = self._streams()
-        if streams is None or self._onboard_att:
+        if self._onboard_att or self._streams() is None:
             return self.measure()
-        m = self._meas
-        sensor_models.mocap_measure(
-            self.sim.state, self._all, self._mnoise, self._sp, self._heads, self._pos_buf, self._rot_buf,
-            self._psi_hist, self._psi, self.board_yaw, self._last_pos, self._vel, self._fresh, m.position, m.rotation,
-            m.xi, streams, m.psi,
-        )
-        return m
+        sensor_models.mocap_measure(*self._fast_measure)
+        return self._meas
 
     def _normals(self, rows, shape: tuple) -> np.ndarray:
         """Standard normals for ``rows`` (None: every world), one world-first block."""
@@ -415,14 +427,17 @@ class FlightRig:
         """One control period on the command ``u_in`` (``mode``: :mod:`~splitflyer_env.onboard`'s
         ``MODE_*``; a C-contiguous float64 array of the mode's shape, not checked here)."""
         sim = self.sim
-        gyro_noise, acc_noise, streams = self._period_noise()
         kernel = onboard.control_period_parallel if self._parallel else onboard.control_period_serial
-        n_bad = kernel(
-            mode, u_in, sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro, self._psi,
-            self.arm_length, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status,
-            self._ucmd, sim.active, self._est_on, acc_noise, self._acc_bias, self.board_position, self._v_prev,
-            self._w_prev, self._accel, self._q_est, self._int_fb, streams,
-        )
+        if self._streams() is not None:
+            n_bad = kernel(mode, u_in, *self._fast_period)
+        else:
+            gyro_noise, acc_noise, streams = self._period_noise()
+            n_bad = kernel(
+                mode, u_in, sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro,
+                self._psi, self.arm_length, sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag,
+                sim._status, self._ucmd, sim.active, self._est_on, acc_noise, self._acc_bias, self.board_position,
+                self._v_prev, self._w_prev, self._accel, self._q_est, self._int_fb, streams,
+            )
         if n_bad:
             if n_bad < 0:
                 raise ValueError(f"command contains non-finite values: {u_in[~np.isfinite(u_in)][:4]}")
@@ -466,13 +481,16 @@ class FlightRig:
         (frozen; every other world completes the period).
         """
         sim = self.sim
-        gyro_noise, acc_noise, streams = self._period_noise()
-        n_bad = period(
-            sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro, self._psi,
-            sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status, self._ucmd, sim.active,
-            self._est_on, acc_noise, self._acc_bias, self.board_position, self._v_prev, self._w_prev, self._accel,
-            self._q_est, self._int_fb, streams, *law_args, self.is_quad,
-        )
+        if self._streams() is not None:
+            n_bad = period(*self._fast_compiled, *law_args, self.is_quad)
+        else:
+            gyro_noise, acc_noise, streams = self._period_noise()
+            n_bad = period(
+                sim.state, gyro_noise, self._ticks, self._subs, self._sp, self._bias, self._gyro, self._psi,
+                sim.world_params, sim._gp, sim.feet, sim._ext, sim._plat, sim._diag, sim._status, self._ucmd,
+                sim.active, self._est_on, acc_noise, self._acc_bias, self.board_position, self._v_prev, self._w_prev,
+                self._accel, self._q_est, self._int_fb, streams, *law_args, self.is_quad,
+            )
         if n_bad:
             raise NonFiniteStateError(np.flatnonzero(sim._status & dynamics.STATUS_NONFINITE))
 

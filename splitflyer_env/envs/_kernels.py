@@ -17,6 +17,10 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
+from ..controllers.firmware import ground_tick_rows
+from ..dynamics import STATUS_NONFINITE
+from ..onboard import control_period_serial
+from ..sensors import mocap_measure
 from ..task.observation import module_obs
 from ..task.terms import (
     T_ARENA,
@@ -169,3 +173,85 @@ def evaluate_observe(table, la_steps, ref, ref_la, state, crashed, nonfinite, a,
             _lookup(table, step, la_steps, ref, ref_la, w)
         _evaluate(w, state, crashed, nonfinite, ref, a, consts, step, ev)
         _observe(w, w, pos, vel, rot, gyro, psi, ref, ref_la, a, base_u, consts, obs)
+
+
+# =============================================================================== one env-step, one call
+# At one world an env-step's cost is the calls into compiled code, not their arithmetic: the single
+# env (fewer than PARALLEL_MIN_WORLDS worlds, serial builds) runs the action map, the rig's control
+# period, its mocap sample, the reference, the residual baseline's ground tick and the evaluation
+# in one call, each the same compiled function as on the separate path (same floats, same order).
+STEP_OK, STEP_BAD_COMMAND = -1, -2  # step_period's codes besides a bad action's flat index (>= 0)
+STEP_TICK_ERROR = -3  # -3 - the ground tick's error code
+
+
+@_jit
+def _flag_nonfinite_status(status, nonfinite):
+    """The worlds the period froze (``STATUS_NONFINITE``) terminate at this evaluation."""
+    for w in range(status.shape[0]):
+        if status[w] & STATUS_NONFINITE:
+            nonfinite[w] = True
+
+
+@_jit
+def _zero_nonfinite_commands(base_u, nonfinite):
+    """Never a non-finite baseline command into the rig: such rows are zeroed, their worlds flagged."""
+    for w in range(base_u.shape[0]):
+        ok = True
+        for i in range(base_u.shape[1]):
+            ok = ok and math.isfinite(base_u[w, i])
+        if not ok:
+            for i in range(base_u.shape[1]):
+                base_u[w, i] = 0.0
+            nonfinite[w] = True
+
+
+@_jit
+def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, mode,
+                x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active,
+                est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams,
+                worlds, mnoise, heads, pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot,
+                m_xi, m_psi, table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
+                tick, F, I, B, C, no_det, yaw0, armed, no_rot, bad):
+    """One env-step of the motor / thrust_torque / bicopter residual action types (the core's
+    ``act`` then ``evaluate_sense``): :func:`prepare_action` of ``a`` (1-D: world 0; else (N, A)),
+    :func:`mix` (``mixer`` (0, 0): none), the rig's control period (``mode``, noise drawn from
+    ``streams``), its mocap sample, then with ``tick`` the reference and the bicopter baseline's
+    ground tick into ``base_u`` (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`,
+    placeholders), and :func:`evaluate_observe`. Returns ``STEP_OK``, a bad action's flat index
+    (nothing changed), ``STEP_BAD_COMMAND`` (the rig's non-finite command) or ``STEP_TICK_ERROR``
+    - the tick's error code (the tick changed nothing; the caller raises). ``no_table`` (0, 9):
+    the evaluation's table once the tick has looked the reference up."""
+    if a.ndim == 1:
+        bad_a = prepare_action_1(a, scale, offset, base, action, prepared, step)
+    else:
+        bad_a = prepare_action(a, scale, offset, base, action, prepared, step)
+    if bad_a >= 0:
+        return bad_a
+    u_in = prepared
+    if mixer.shape[0] > 0:
+        mix(prepared, mixer, motor_u)
+        u_in = motor_u
+    n_bad = control_period_serial(mode, u_in, x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext,
+                                  plat, diag, status, ucmd, active, est_on, acc_noise, acc_bias, board_pos, v_prev,
+                                  w_prev, accel, q_est, integral, streams)
+    if n_bad < 0:
+        return STEP_BAD_COMMAND
+    if n_bad > 0:
+        _flag_nonfinite_status(status, nonfinite)
+    mocap_measure(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
+                  m_pos, m_rot, m_xi, streams, m_psi)
+    if tick:
+        lookup_reference(table, step, la_steps, ref, ref_la)
+        err = ground_tick_rows(worlds, m_pos, vel, m_rot, m_xi, gyro, no_det, ref, yaw0, armed, no_rot, no_rot, True,
+                               bad, base_u, F, I, B, C)
+        if err >= 0:
+            return STEP_TICK_ERROR - err
+        if err == -2:
+            for j in range(worlds.shape[0]):
+                if bad[j]:
+                    nonfinite[worlds[j]] = True
+        _zero_nonfinite_commands(base_u, nonfinite)
+        table = no_table
+    evaluate_observe(table, la_steps, ref, ref_la, x, crashed, nonfinite, action, consts, step, ev,
+                     m_pos, vel, m_rot, gyro, m_psi, base_u, obs)
+    return STEP_OK

@@ -142,8 +142,7 @@ class SplitFlyerEnv(gym.Env):
         if a.shape != self._act_shape:
             raise ValueError(f"action must have shape {self._act_shape}, got {a.shape}")
         core = self._core
-        core.act(a)
-        core.evaluate_sense()
+        core.act_evaluate_sense(a)
         ev = core.ev[0].tolist()
         info = step_info(ev)
         if self.render_mode == "human":
