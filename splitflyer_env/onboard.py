@@ -6,23 +6,27 @@ the boards' attitude estimators (:func:`~splitflyer_env.sensors.imu_tick`), form
 command, and running ``n_sub`` physics steps with it held. The same per-world functions (:func:`~splitflyer_env.sensors.gyro_tick`,
 :func:`~splitflyer_env.torque_generation.torque_generation`,
 :func:`~splitflyer_env.dynamics.step_world`) serve the Python-callback path of the rig, so both
-paths compute the same thing.
+paths compute the same thing (here the physics of a block of worlds runs together,
+:func:`~splitflyer_env.dynamics.step_block`, which gives each world step_world's floats).
 """
 
 from __future__ import annotations
 
 import numba as nb
+import numpy as np
 
 from ._jit import jit
 from .dynamics import (
+    BLOCK,
     DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_SIZE,
     STATUS_OK,
     _clone,
     commands_finite,
     count_nonfinite,
-    step_world,
+    step_block,
 )
 from .sensors import gyro_tick, imu_tick
 from .task._rng import fill_row
@@ -59,23 +63,36 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
     rows of them (:func:`draw_period_noise`: the floats of the rig's world-first blocks)."""
     if not commands_finite(u_in):
         return -1
-    for w in nb.prange(x.shape[0]):
-        status[w] = STATUS_OK
-        diag[w, DG_IMPACT] = 0.0
-        if active[w] == 0:
+    n = x.shape[0]
+    # worlds in blocks of BLOCK: each tick runs every world's boards, then the block's physics
+    # together (dynamics.step_block: each world's floats are step_world's, so the order is the same
+    # per world as one world at a time)
+    for b in nb.prange((n + BLOCK - 1) // BLOCK):
+        S = np.empty(SOA_SIZE)
+        ws = np.empty(BLOCK, dtype=np.int64)
+        nw = 0
+        for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
+            status[w] = STATUS_OK
+            diag[w, DG_IMPACT] = 0.0
+            if active[w] != 0:
+                ws[nw] = w
+                nw += 1
+                draw_period_noise(streams, w, noise, acc_noise, est_on)
+        if nw == 0:
             continue
-        draw_period_noise(streams, w, noise, acc_noise, est_on)
         for t in range(n_ticks):
-            gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
-            if est_on != 0:
-                imu_tick(w, x[w], acc_noise[w, t], sp[w], acc_bias, board_pos, v_prev, w_prev, gyro, accel, q_est,
-                         integral, gp[GP_G])
-            if mode == MODE_THRUST_TORQUE:
-                torque_generation(u_in[w, 0], u_in[w, 1], u_in[w, 2], psi[w, 0], arm_length, ucmd[w])
-            else:
-                for i in range(ucmd.shape[1]):
-                    ucmd[w, i] = u_in[w, i]
-            step_world(w, x[w], ucmd[w], n_sub, wp, gp, feet, ext, plat, diag, status)
+            for m in range(nw):
+                w = ws[m]
+                gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
+                if est_on != 0:
+                    imu_tick(w, x[w], acc_noise[w, t], sp[w], acc_bias, board_pos, v_prev, w_prev, gyro, accel, q_est,
+                             integral, gp[GP_G])
+                if mode == MODE_THRUST_TORQUE:
+                    torque_generation(u_in[w, 0], u_in[w, 1], u_in[w, 2], psi[w, 0], arm_length, ucmd[w])
+                else:
+                    for i in range(ucmd.shape[1]):
+                        ucmd[w, i] = u_in[w, i]
+            step_block(ws, nw, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 

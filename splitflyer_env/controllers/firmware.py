@@ -43,14 +43,16 @@ import numpy as np
 
 from .._jit import jit
 from ..dynamics import (
+    BLOCK,
     DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_SIZE,
     STATUS_NONFINITE,
     STATUS_OK,
     _clone,
     count_nonfinite,
-    step_world,
+    step_block,
 )
 from ..onboard import draw_period_noise
 from ..sensors import gyro_tick, imu_tick
@@ -608,39 +610,54 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
     the rig's gyros are in the quadcopter frame (the docked body); else in the module's frame (a
     module body). A world whose command turns non-finite is frozen for the rest of the period
     (``STATUS_NONFINITE``). Returns the number of worlds flagged non-finite."""
-    for w in nb.prange(x.shape[0]):
-        status[w] = STATUS_OK
-        diag[w, DG_IMPACT] = 0.0
-        if active[w] == 0:
-            continue
+    n = x.shape[0]
+    # worlds in blocks of BLOCK: each tick runs every live world's boards, then the block's physics
+    # together (dynamics.step_block gives each world step_world's floats)
+    for blk in nb.prange((n + BLOCK - 1) // BLOCK):
+        S = np.empty(SOA_SIZE)
+        ws = np.empty(BLOCK, dtype=np.int64)
         tmp = np.empty(4)
-        draw_period_noise(streams, w, noise, acc_noise, est_on)
+        nw = 0
+        for w in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+            status[w] = STATUS_OK
+            diag[w, DG_IMPACT] = 0.0
+            if active[w] != 0:
+                ws[nw] = w
+                nw += 1
+                draw_period_noise(streams, w, noise, acc_noise, est_on)
         for t in range(n_ticks):
-            gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
-            if est_on != 0:
-                imu_tick(w, x[w], acc_noise[w, t], sp[w], acc_bias, board_pos, v_prev, w_prev, gyro, accel, q_est,
-                         integral, gp[GP_G])
-            finite = True
-            for b in range(gyro.shape[1]):
-                o = 2 * b
-                if enable[w, b] == 0:
-                    ucmd[w, o] = 0.0
-                    ucmd[w, o + 1] = 0.0
-                    continue
-                s = sel[w, b]
-                j = row[w, b]
-                c = fw_c[s]
-                g = gyro[w, b]
-                if body_gyro:
-                    g0, g1, g2 = g[0], g[1], g[2]
-                else:
-                    g0, g1, g2 = quad_gyro(c, g, 0), quad_gyro(c, g, 1), quad_gyro(c, g, 2)
-                board_motors(fw_f[s][j], fw_i[s][j], fw_b[s][j], c, g0, g1, g2, psi[w, b], ucmd[w], o, tmp)
-                finite = finite and math.isfinite(ucmd[w, o]) and math.isfinite(ucmd[w, o + 1])
-            if not finite:  # a non-finite command never reaches the physics: the world stops here
-                status[w] |= STATUS_NONFINITE
-                break
-            step_world(w, x[w], ucmd[w], n_sub, wp, gp, feet, ext, plat, diag, status)
+            live = 0
+            for m in range(nw):
+                w = ws[m]
+                gyro_tick(w, x[w], noise[w, t], sp[w], bias, gyro, psi)
+                if est_on != 0:
+                    imu_tick(w, x[w], acc_noise[w, t], sp[w], acc_bias, board_pos, v_prev, w_prev, gyro, accel, q_est,
+                             integral, gp[GP_G])
+                finite = True
+                for b in range(gyro.shape[1]):
+                    o = 2 * b
+                    if enable[w, b] == 0:
+                        ucmd[w, o] = 0.0
+                        ucmd[w, o + 1] = 0.0
+                        continue
+                    s = sel[w, b]
+                    j = row[w, b]
+                    c = fw_c[s]
+                    g = gyro[w, b]
+                    if body_gyro:
+                        g0, g1, g2 = g[0], g[1], g[2]
+                    else:
+                        g0, g1, g2 = quad_gyro(c, g, 0), quad_gyro(c, g, 1), quad_gyro(c, g, 2)
+                    board_motors(fw_f[s][j], fw_i[s][j], fw_b[s][j], c, g0, g1, g2, psi[w, b], ucmd[w], o, tmp)
+                    finite = finite and math.isfinite(ucmd[w, o]) and math.isfinite(ucmd[w, o + 1])
+                if finite:
+                    ws[live] = w
+                    live += 1
+                else:  # a non-finite command never reaches the physics: the world stops here, for the period
+                    status[w] |= STATUS_NONFINITE
+            nw = live
+            if nw > 0:
+                step_block(ws, nw, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 
