@@ -564,7 +564,8 @@ _R_U = _R_EXT + EXT_SIZE  # the held motor commands
 _R_PX = _R_U + 4  # the optional effects' per-world constants, wp[wp_extra(n_rotors) + WPX_*]
 _R_WRS = _R_PX + WPX_SIZE  # rotor speeds of the stage state (rotor inertia, speed-scaled drag)
 _R_K = _R_WRS + 4  # body-frame total angular momentum K = I Omega + h_r at the step's start (rotor inertia)
-_R_NEW = _R_K + 3  # the step's result before it is committed
+_R_INV = _R_K + 3  # 1 / mass, 1 / tau, 1 / tau_up, 1 / tau_down: world_deriv's divisions, done once per call
+_R_NEW = _R_INV + 4  # the step's result before it is committed
 _R_ALIVE = _R_NEW + NS_MAX  # 1: stepping; 0: turned non-finite this call (frozen, as step_world's break)
 _R_OK = _R_ALIVE + 1  # 1: this step's result is finite and sane
 _R_NEAR = _R_OK + 1  # 1: this step's result is within reach of the ground
@@ -714,7 +715,7 @@ def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, cont
                     S[(_R_FW + 4) * B + j] += r2 * f0 - r0 * fn
                     S[(_R_FW + 5) * B + j] += r0 * f1 - r1 * f0
     for j in range(B):
-        inv_mass = 1.0 / S[(_R_P + WP_MASS) * B + j]
+        inv_mass = S[_R_INV * B + j]
         S[(_R_D + 0) * B + j] = S[(_R_T + 3) * B + j]
         S[(_R_D + 1) * B + j] = S[(_R_T + 4) * B + j]
         S[(_R_D + 2) * B + j] = S[(_R_T + 5) * B + j]
@@ -764,8 +765,8 @@ def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, cont
     if asym:
         for i in range(nr):
             for j in range(B):
-                inv_up = 1.0 / S[(_R_PX + WPX_TAU_UP) * B + j]
-                inv_down = 1.0 / S[(_R_PX + WPX_TAU_DOWN) * B + j]
+                inv_up = S[(_R_INV + 2) * B + j]
+                inv_down = S[(_R_INV + 3) * B + j]
                 fmax = S[(_R_P + WP_FMAX) * B + j]
                 cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
                 d = cmd - S[(_R_T + STATE_DIM + i) * B + j]
@@ -773,7 +774,7 @@ def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, cont
     else:
         for i in range(nr):
             for j in range(B):
-                inv_tau = 1.0 / S[(_R_P + WP_TAU) * B + j]
+                inv_tau = S[(_R_INV + 1) * B + j]
                 fmax = S[(_R_P + WP_FMAX) * B + j]
                 cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
                 S[(_R_D + STATE_DIM + i) * B + j] = (cmd - S[(_R_T + STATE_DIM + i) * B + j]) * inv_tau
@@ -860,6 +861,10 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
             S[(_R_U + r) * B + j] = u[w, r]
         for r in range(WPX_SIZE):
             S[(_R_PX + r) * B + j] = wp[w, np_ + r]
+        S[_R_INV * B + j] = 1.0 / wp[w, WP_MASS]
+        S[(_R_INV + 1) * B + j] = 1.0 / wp[w, WP_TAU]
+        S[(_R_INV + 2) * B + j] = 1.0 / wp[w, np_ + WPX_TAU_UP]
+        S[(_R_INV + 3) * B + j] = 1.0 / wp[w, np_ + WPX_TAU_DOWN]
         S[_R_ALIVE * B + j] = 1.0
     mass_g = gp[GP_G]
     ge = gp[GP_GE]
