@@ -31,6 +31,9 @@ from ..task.terms import (
 )
 
 _jit = jit()
+# the per-agent helpers, inlined into the loops that call them (a call passing a dozen arrays costs
+# more than the helper itself: their reference counts)
+_inline = jit(inline="always")
 
 NEVER, GROUND, MIDAIR, START_SPLIT, MIDAIR_REDOCK, START_SPLIT_DOCK = 0, 1, 2, 3, 4, 5
 MOTOR, THRUST_TORQUE, RESIDUAL, RESIDUAL_ACCELERATION = 0, 1, 2, 3
@@ -41,7 +44,7 @@ C_SIZE = 26
 # per-agent terms (R, 2, T_SIZE): the module task's term row (splitflyer_env.task.terms)
 
 
-@_jit
+@_inline
 def _min_jerk(u):
     if u <= 0.0:
         return 0.0, 0.0, 0.0
@@ -50,7 +53,7 @@ def _min_jerk(u):
     return (u**3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u))
 
 
-@_jit
+@_inline
 def _table(tab, row, sink, dt, out):
     """Row ``row`` of a trajectory table (rows at k dt), held at its ends; past the end the
     reference keeps descending at ``sink`` m/s (touchdown into the floor)."""
@@ -68,7 +71,7 @@ def _table(tab, row, sink, dt, out):
         out[5] -= sink
 
 
-@_jit
+@_inline
 def _add_row(tab, row, out):
     """``out`` (9) += row ``row`` of a path table (held at both ends)."""
     row = min(max(row, 0), tab.shape[0] - 1)
@@ -76,7 +79,7 @@ def _add_row(tab, row, out):
         out[i] += tab[row, i]
 
 
-@_jit
+@_inline
 def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out):
     """Agent (robot ``r``, module ``k``)'s reference p, v, a (``out`` 9) at control step ``step``.
 
@@ -88,7 +91,7 @@ def reference_at(r, k, step, docked, split_at, split_done, hover, goal, dz, quad
         _add_row(quad_tab, step, out)
 
 
-@_jit
+@_inline
 def _schedule_reference(r, k, step, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, out):
     sched = int(cs[C_SCHEDULE])
     dt = cs[C_DT]
@@ -130,7 +133,7 @@ def _schedule_reference(r, k, step, docked, split_at, split_done, hover, goal, d
             _add_row(mod_tab[k], step - int(round(ts / dt)) - int(cs[C_PATH_DELAY]), out)
 
 
-@_jit
+@_inline
 def _midair_reference(r, k, t, hover, goal, dz, cs, out):
     """After a mid-air release (``t`` s ago): first spread vertically (the upper module up, the
     lower down, C_SPREAD each, in C_SETTLE s), then move to the own points (``goal``, its height
@@ -155,7 +158,7 @@ def _midair_reference(r, k, t, hover, goal, dz, cs, out):
         out[8] += ddsb / (move * move) * lane
 
 
-@_jit
+@_inline
 def _return_reference(r, k, t, hover, goal, dz, cs, out):
     """The baseline's docking approach, ``t`` s into it (``out`` holds the hover point): both modules
     move in C_APPROACH_MOVE s (minimum jerk) from their own points, the upper (CW) one to its docked
@@ -242,104 +245,15 @@ def map_actions(a, done, docked, cs, mixer, a_out, motors, thrust, tau):
                 motors[r, k, 1] = 0.0
 
 
-def _evaluate_impl(steps, docked, alive, xq, xm, ref, a, crashed_q, crashed_m, nonfinite, collision, done, cs, tc,
-                   terms):
-    """Reward terms and flags (``terms`` (R, 2, T_SIZE)) of every agent from the true state of the
-    body its module is on (``xq`` (R, 17) quadcopters, ``xm`` (2R, 15) modules): the module task's
-    :func:`~splitflyer_env.task.terms.module_terms` (task constants ``tc``), then the collision
-    flag, one end for both agents of a docked body, the time limit, and done agents inert."""
-    R = xq.shape[0]
-    eff_dim = int(cs[C_EFF_DIM])
-    for r in nb.prange(R):
-        dock = docked[r] != 0
-        for k in range(2):
-            o = terms[r, k]
-            if dock:
-                x = xq[r]
-                crash = crashed_q[r] != 0
-            else:
-                x = xm[2 * r + k]
-                crash = crashed_m[2 * r + k] != 0 and alive[r, k] != 0
-            # the module frame's z axis is the body's (modules turn only about z)
-            term = module_terms(x, ref[r, k], a[r, k], eff_dim, crash, nonfinite[r, k] != 0, tc, o)
-            o[T_COLLISION] = 1.0 if collision[r, k] else 0.0
-            o[T_TERM] = 1.0 if (term or collision[r, k]) else 0.0
-            o[T_TIME] = steps[r] * cs[C_DT]
-        if dock:
-            # one body: both agents end together
-            t = max(terms[r, 0, T_TERM], terms[r, 1, T_TERM])
-            terms[r, 0, T_TERM] = t
-            terms[r, 1, T_TERM] = t
-        for k in range(2):
-            o = terms[r, k]
-            if done[r, k]:
-                o[T_TERM] = 0.0
-                o[T_TRUNC] = 0.0
-                o[T_REWARD] = 0.0
-                continue
-            o[T_TRUNC] = 1.0 if (steps[r] >= cs[C_MAX_STEPS] and o[T_TERM] == 0.0) else 0.0
-            if o[T_NONFINITE] > 0.0:
-                o[T_REWARD] = 0.0
-
-
-def _observe_impl(rows, steps, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, la_steps, cs,
-                  pos, vel, rot, gyro, psi, a, n_act, base, base_norm, silent, ref, obs):
-    """Observation of every agent of robots ``rows`` (layout: the module task's
-    :class:`~splitflyer_env.task.observation.ObsLayout` with the multi-agent extras): the module
-    block by :func:`~splitflyer_env.task.observation.module_obs` (the ``Bicopter-v0`` observation
-    of a split module), then reference acceleration, reference position, the module frame's x
-    axis, mode, time to the split and (split_on_request) the previous request channel.
-
-    ``pos``, ``vel`` (R, 2, 3), ``rot`` (R, 2, 3, 3), ``gyro`` (R, 2, 3), ``psi`` (R, 2): each
-    module's view; ``a`` (R, 2, A) the previous actions, ``n_act`` of them the action type's
-    channels; ``base`` (R, 2, B) the baseline's raw command (T, tau) with ``base_norm`` (2, 2, B)
-    its (offset, scale) docked (row 0) and split (row 1); ``silent`` (R, 2): agents done before
-    this step (observation 0); writes ``ref`` (R, 2, 9)."""
-    n_la = la_steps.shape[0]
-    A = a.shape[2]
-    for j in nb.prange(rows.shape[0]):
-        la_ref = np.empty(9)
-        la_pos = np.empty((n_la, 3))
-        r = rows[j]
-        dock = docked[r] != 0
-        mode = 0 if dock else 1
-        for k in range(2):
-            rf = ref[r, k]
-            reference_at(r, k, steps[r], dock, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, rf)
-            o = obs[r, k]
-            if silent[r, k]:
-                for i in range(o.shape[0]):
-                    o[i] = 0.0
-                continue
-            for m in range(n_la):
-                reference_at(r, k, steps[r] + la_steps[m], dock, split_at, split_done, hover, goal, dz, quad_tab,
-                             mod_tab, cs, la_ref)
-                for i in range(3):
-                    la_pos[m, i] = la_ref[i]
-            c = module_obs(o, pos[r, k], vel[r, k], rot[r, k], gyro[r, k:k + 1], psi[r, k], rf, la_pos, a[r, k], n_act,
-                           base[r, k], base_norm[mode, 0], base_norm[mode, 1])
-            for i in range(3):
-                o[c + i] = rf[6 + i]
-                o[c + 3 + i] = rf[i]
-                o[c + 6 + i] = rot[r, k, i, 0]
-            o[c + 9] = 0.0 if dock else 1.0
-            t = steps[r] * cs[C_DT]
-            if dock and math.isfinite(split_at[r]):
-                o[c + 10] = max(split_at[r] - t, 0.0)
-            else:
-                o[c + 10] = cs[C_TTS_NONE] if dock else 0.0
-            c += 11
-            for i in range(n_act, A):
-                o[c + i - n_act] = a[r, k, i]
-
-
 def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, xq, xm,
                         a, crashed_q, crashed_m, nonfinite, collision, done, docked_now, dock_done, bonus, cs, tc, ref,
                         terms, terminated, truncated, gone):
-    """One step's evaluation of every agent in one pass (what :meth:`MultiAgentTaskCore.evaluate`
-    did in several numpy calls, the same floats): each agent's reference at its arena's step
-    ``step_count[r // K]`` into ``ref`` (:func:`reference_at`), the terms of :func:`_evaluate_impl`,
-    the re-docking terms (``docked_now`` robots: ``bonus`` to both agents' reward; ``dock_done``
+    """One step's evaluation of every agent in one pass: each agent's reference at its arena's step
+    ``step_count[r // K]`` into ``ref`` (:func:`reference_at`); its reward terms and flags
+    (``terms`` (R, 2, T_SIZE)) from the true state of the body its module is on (``xq`` (R, 17)
+    quadcopters, ``xm`` (2R, 15) modules): the module task's
+    :func:`~splitflyer_env.task.terms.module_terms` (task constants ``tc``), then the collision
+    flag, one end for both agents of a docked body, the time limit, done agents inert; the re-docking terms (``docked_now`` robots: ``bonus`` to both agents' reward; ``dock_done``
     finite: ``redocked``), then ``terminated`` / ``truncated`` (R, 2) bool, ``done`` latched and
     ``gone`` (R, 2): split modules that ended now (they leave the simulation). Returns how many."""
     R = xq.shape[0]
@@ -408,18 +322,26 @@ def _references_rows_impl(rows, step_count, K, docked, split_at, split_done, hov
 
 def _observe_step_impl(rows, step_count, K, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, la_steps,
                        cs, pos, vel, rot, gyro, psi, a, n_act, base, base_norm, done, terminated, truncated, ref_src,
-                       ref, obs64, obs):
-    """:func:`_observe_impl` of robots ``rows`` with the steps of their arenas (``step_count[r // K]``),
-    the silent agents (done before this step: ``done`` and neither ``terminated`` nor
+                       ref, obs64, obs, la_ref, la_pos):
+    """Observation of every agent of robots ``rows`` (layout: the module task's
+    :class:`~splitflyer_env.task.observation.ObsLayout` with the multi-agent extras): the module
+    block by :func:`~splitflyer_env.task.observation.module_obs` (the ``Bicopter-v0`` observation
+    of a split module), then reference acceleration, reference position, the module frame's x
+    axis, mode, time to the split and (split_on_request) the previous request channel.
+
+    ``pos``, ``vel`` (R, 2, 3), ``rot`` (R, 2, 3, 3), ``gyro`` (R, 2, 3), ``psi`` (R, 2): each
+    module's view; ``a`` (R, 2, A) the previous actions, ``n_act`` of them the action type's
+    channels; ``base`` (R, 2, B) the baseline's raw command (T, tau) with ``base_norm`` (2, 2, B)
+    its (offset, scale) docked (row 0) and split (row 1); writes ``ref`` (R, 2, 9). Each arena at
+    its step (``step_count[r // K]``); the silent agents (done before this step: ``done`` and neither ``terminated`` nor
     ``truncated``) found here, each agent's reference copied from ``ref_src`` (R, 2, 9) where
     that has them at this step (a (0, 2, 9) array: computed), and the observation written to
-    ``obs`` (R, 2, obs_dim) float32 as well (the float64 row rounded, as numpy's cast)."""
+    ``obs`` (R, 2, obs_dim) float32 as well (the float64 row rounded, as numpy's cast). ``la_ref``
+    (R, 9), ``la_pos`` (R, n_la, 3): scratch rows of the look-ahead references."""
     n_la = la_steps.shape[0]
     A = a.shape[2]
     have_ref = ref_src.shape[0] > 0
     for j in nb.prange(rows.shape[0]):
-        la_ref = np.empty(9)
-        la_pos = np.empty((n_la, 3))
         r = rows[j]
         step = step_count[r // K]
         dock = docked[r] != 0
@@ -439,11 +361,11 @@ def _observe_step_impl(rows, step_count, K, docked, split_at, split_done, hover,
                 continue
             for m in range(n_la):
                 reference_at(r, k, step + la_steps[m], dock, split_at, split_done, hover, goal, dz, quad_tab,
-                             mod_tab, cs, la_ref)
+                             mod_tab, cs, la_ref[r])
                 for i in range(3):
-                    la_pos[m, i] = la_ref[i]
-            c = module_obs(o, pos[r, k], vel[r, k], rot[r, k], gyro[r, k:k + 1], psi[r, k], rf, la_pos, a[r, k], n_act,
-                           base[r, k], base_norm[mode, 0], base_norm[mode, 1])
+                    la_pos[r, m, i] = la_ref[r, i]
+            c = module_obs(o, pos[r, k], vel[r, k], rot[r, k], gyro[r, k:k + 1], psi[r, k], rf, la_pos[r], a[r, k],
+                           n_act, base[r, k], base_norm[mode, 0], base_norm[mode, 1])
             for i in range(3):
                 o[c + i] = rf[6 + i]
                 o[c + 3 + i] = rf[i]
@@ -591,12 +513,10 @@ def _builds(impl, name, size_arg):
 
 
 references = _builds(_references_impl, "references", -1)
-evaluate = _builds(_evaluate_impl, "evaluate", 0)
-observe = _builds(_observe_impl, "observe", 0)
 evaluate_step = _builds(_evaluate_step_impl, "evaluate_step", 11)
 references_rows = _builds(_references_rows_impl, "references_rows", 0)
 observe_step = _builds(_observe_step_impl, "observe_step", 0)
 
-__all__ = ["references", "map_actions", "evaluate", "observe", "evaluate_step", "references_rows", "observe_step",
+__all__ = ["references", "map_actions", "evaluate_step", "references_rows", "observe_step",
            "split_due", "all_finite", "baseline_inputs", "baseline_command", "set_residuals", "hold_views", "C_SIZE",
            "T_SIZE"]

@@ -348,7 +348,7 @@ class MultiAgentTaskCore:
                         # per-step scratch of the compiled calls (written whole before each read) and the
                         # argument tuples of the boards' compiled period (views of the softwares' state)
                         "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
-                        "_no_ref", "_no_body")
+                        "_no_ref", "_no_body", "_la_ref", "_la_pos")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -509,6 +509,8 @@ class MultiAgentTaskCore:
         self._due = np.zeros(R, dtype=bool)  # split_due's robots
         self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
         self._no_ref = np.zeros((0, N_MODULES, 9))  # observe_step: compute the references
+        self._la_ref = np.zeros((R, 9))  # observe_step's look-ahead scratch
+        self._la_pos = np.zeros((R, len(cfg.lookahead_steps), 3))
         # the baseline's ground-tick inputs, one C-contiguous block per module (rows first), and the firmware
         # slots the compiled calls read (passed, not imported into the kernels: their caches stay valid)
         # (position, velocity, rotation, xi, gyro, yaw rate, reference, armed, yaw set point)
@@ -924,7 +926,7 @@ class MultiAgentTaskCore:
                         self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position,
                         meas.velocity, meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd,
                         self.base_norm, self.done, self.terminated, self.truncated, ref_src, self.ref, self._obs64,
-                        self.obs)
+                        self.obs, self._la_ref, self._la_pos)
 
     def _hold(self, meas: Measurement) -> None:
         """Keep a copy of this sense's module views (every row: the world recomputes them all) for

@@ -33,11 +33,14 @@ import numpy as np
 from gymnasium import spaces
 
 from ..envs.config import check_known, check_seed
-from .core import MA_ARGS, MultiAgentTaskCore, agent_names, make_multiagent_config
+from . import _kernels as KN
+from .core import MA_ARGS, TERM_FLAGS, TERM_FLOATS, MultiAgentTaskCore, agent_names, make_multiagent_config
 from .parallel import _FLAG_KEYS, _INFO_KEYS, config_arg_names
 from .tasks import task_env_kwargs
 
 RESET_WHEN = ("all_done", "any_done")
+_FLOAT_SLOTS = [i for _, i in TERM_FLOATS]  # the term-row slots of the infos' terms and flags
+_FLAG_SLOTS = [i for _, i in TERM_FLAGS]
 
 
 class SplitFlyerMultiAgentVectorEnv:
@@ -91,7 +94,8 @@ class SplitFlyerMultiAgentVectorEnv:
         want = (self.num_envs, self.num_agents, core.act_dim)
         if a.shape != want:
             raise ValueError(f"actions must have shape {want}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        a = np.ascontiguousarray(a)
+        if not KN.all_finite(a):
             w, i, _ = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action of agent {self.possible_agents[i]!r} in arena {w} must be finite")
         core.act(a.reshape(core.R, 2, core.act_dim))
@@ -110,12 +114,16 @@ class SplitFlyerMultiAgentVectorEnv:
             finished = done.all(axis=1)
         core.sense()
         rew = self._view(core.reward).astype(np.float32)
-        terms = core.terms
-        infos: dict[str, Any] = {k: self._view(terms[k]) for k in _INFO_KEYS + _FLAG_KEYS}
+        # the terms and flags of the term rows (core.terms), one (W, A) array each, in two passes
+        tm = self._view(core.term_rows)
+        floats = np.ascontiguousarray(np.moveaxis(tm[..., _FLOAT_SLOTS], -1, 0))
+        flags = np.ascontiguousarray(np.moveaxis(tm[..., _FLAG_SLOTS] > 0.0, -1, 0))
+        infos: dict[str, Any] = dict(zip(_INFO_KEYS, floats))
+        infos.update(zip(_FLAG_KEYS, flags))
         infos["mode"] = self._modes()
         infos["reset"] = finished
         infos["final_obs"] = np.zeros((self.num_envs, self.num_agents, core.obs_dim), dtype=np.float32)
-        if np.any(finished):
+        if finished.any():
             # the last observation of every agent of a finished arena: the sense() above (agents that
             # ended earlier have 0), then the reset arenas take their first observation
             infos["final_obs"][finished] = self._view(core.obs)[finished]
