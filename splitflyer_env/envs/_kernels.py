@@ -17,11 +17,12 @@ from __future__ import annotations
 import math
 
 from .._jit import jit
-from ..controllers.firmware import ground_tick_rows
+from ..controllers.firmware import F_RES, firmware_period_serial, ground_tick_rows, quad_ground_ticks
 from ..dynamics import STATUS_NONFINITE
-from ..onboard import control_period_serial
+from ..onboard import MODE_THRUST_TORQUE, control_period_serial
 from ..sensors import mocap_measure
 from ..task.observation import module_obs
+from ..task.safety import GEOFENCE_MARGIN, GEOFENCE_RATE, TUBE, TUBE_LOOKAHEAD, geofence_inplace, tube_inplace
 from ..task.terms import (
     T_ARENA,
     T_CRASH,
@@ -253,5 +254,108 @@ def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, 
         _zero_nonfinite_commands(base_u, nonfinite)
         table = no_table
     evaluate_observe(table, la_steps, ref, ref_la, x, crashed, nonfinite, action, consts, step, ev,
+                     m_pos, vel, m_rot, gyro, m_psi, base_u, obs)
+    return STEP_OK
+
+
+@_jit
+def _mark_placeholders(code, worlds, bad, nonfinite, base_u):
+    """After a ground tick that returned ``code`` (-2: some rows were placeholders, ``bad``): flag
+    those worlds, then zero and flag every non-finite baseline command (the core's ``_run_baseline``)."""
+    if code == -2:
+        for j in range(worlds.shape[0]):
+            if bad[j]:
+                nonfinite[worlds[j]] = True
+    _zero_nonfinite_commands(base_u, nonfinite)
+
+
+@_jit
+def step_baseline(a, scale, offset, base, action, prepared, step, u,
+                  x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active,
+                  est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams,
+                  worlds, mnoise, heads, pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot,
+                  m_xi, m_psi, table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
+                  quad, accel_residual, safety, arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi,
+                  F, I, B, C, fw_f, fw_i, fw_b, fw_c, sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad):
+    """:func:`step_period` of the baseline action types that :func:`step_period` does not run:
+    ``residual_acceleration`` (bicopter and quadcopter: the residual through the safety layer
+    ``safety`` (0 none, 1 geofence, 2 envelope: :func:`~splitflyer_env.task.safety.apply_safety`),
+    added to the reference acceleration in ``ref_cmd``, the ground tick on the held measurement
+    ``h_*``, the period, then the new measurement held) and the quadcopter ``residual`` (the
+    residual ``u`` into both modules' hook, the firmware period ``fw_*`` on boards ``sel``,
+    ``row``, ``enable``, both ground ticks on the new measurement). The bicopter software is
+    ``F, I, B, C``, the quadcopter's two the tuples ``fw_*``. Returns as :func:`step_period`
+    (``STEP_TICK_ERROR`` - code: of the tick of this step, in the action part with
+    ``accel_residual``, else after the period)."""
+    if a.ndim == 1:
+        bad_a = prepare_action_1(a, scale, offset, base, action, prepared, step)
+    else:
+        bad_a = prepare_action(a, scale, offset, base, action, prepared, step)
+    if bad_a >= 0:
+        return bad_a
+    if accel_residual:
+        if safety == 2:
+            tube_inplace(prepared, h_pos, h_vel, ref, TUBE[0], TUBE[1], TUBE_LOOKAHEAD)
+        if safety >= 1:
+            geofence_inplace(prepared, h_pos, h_vel, arena[0], arena[1], arena[2], GEOFENCE_MARGIN, GEOFENCE_RATE)
+        for w in range(ref.shape[0]):
+            for i in range(9):
+                ref_cmd[w, i] = ref[w, i]
+            for i in range(3):
+                ref_cmd[w, 6 + i] = ref_cmd[w, 6 + i] + prepared[w, i]
+        if quad:
+            err = quad_ground_ticks(worlds, h_pos, h_vel, h_rot, h_xi, h_gyro, no_att, ref_cmd, bad, fw_f, fw_i, fw_b,
+                                    fw_c, base_u)
+        else:
+            err = ground_tick_rows(worlds, h_pos, h_vel, h_rot, h_xi, h_gyro, no_det, ref_cmd, yaw0, armed, no_rot,
+                                   no_rot, True, bad, base_u, F, I, B, C)
+        if err >= 0:
+            return STEP_TICK_ERROR - err
+        _mark_placeholders(err, worlds, bad, nonfinite, base_u)
+        if not quad:
+            for w in range(u.shape[0]):
+                for i in range(u.shape[1]):
+                    u[w, i] = base_u[w, i]
+    if quad:
+        for s in range(len(fw_f)):  # the residual hook of both modules (ModuleFlightSoftware.set_residual)
+            f = fw_f[s]
+            for w in range(u.shape[0]):
+                for i in range(u.shape[1]):
+                    f[w, F_RES + i] = u[w, i]
+        n_bad = firmware_period_serial(x, noise, ticks, subs, sp, bias, gyro, psi, wp, gp, feet, ext, plat, diag,
+                                       status, ucmd, active, est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev,
+                                       accel, q_est, integral, streams, fw_f, fw_i, fw_b, fw_c, sel, row, enable,
+                                       True)
+    else:
+        n_bad = control_period_serial(MODE_THRUST_TORQUE, u, x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp,
+                                      feet, ext, plat, diag, status, ucmd, active, est_on, acc_noise, acc_bias,
+                                      board_pos, v_prev, w_prev, accel, q_est, integral, streams)
+    if n_bad < 0:
+        return STEP_BAD_COMMAND
+    if n_bad > 0:
+        _flag_nonfinite_status(status, nonfinite)
+    mocap_measure(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
+                  m_pos, m_rot, m_xi, streams, m_psi)
+    lookup_reference(table, step, la_steps, ref, ref_la)
+    if accel_residual:  # held for the next step's ground tick
+        for w in range(m_pos.shape[0]):
+            for i in range(3):
+                h_pos[w, i] = m_pos[w, i]
+                h_vel[w, i] = vel[w, i]
+                for c in range(3):
+                    h_rot[w, i, c] = m_rot[w, i, c]
+            h_xi[w, 0] = m_xi[w, 0]
+            h_xi[w, 1] = m_xi[w, 1]
+            for b in range(gyro.shape[1]):
+                for i in range(3):
+                    h_gyro[w, b, i] = gyro[w, b, i]
+            h_psi[w] = m_psi[w]
+    else:
+        err = quad_ground_ticks(worlds, m_pos, vel, m_rot, m_xi, gyro, no_att, ref, bad, fw_f, fw_i, fw_b, fw_c,
+                                base_u)
+        if err >= 0:
+            return STEP_TICK_ERROR - err
+        _mark_placeholders(err, worlds, bad, nonfinite, base_u)
+    evaluate_observe(no_table, la_steps, ref, ref_la, x, crashed, nonfinite, action, consts, step, ev,
                      m_pos, vel, m_rot, gyro, m_psi, base_u, obs)
     return STEP_OK

@@ -22,18 +22,24 @@ from .state import VehicleState
 RENDER_MODES = ["human", "rgb_array"]
 
 
+# the ev columns as plain module constants (one global look-up each in the per-step info)
+_TRACK, _EFFORT, _TILT, _POS_ERR, _TIME = K.EV_TRACK, K.EV_EFFORT, K.EV_TILT, K.EV_POS_ERR, K.EV_TIME
+_CRASH, _ARENA, _FLIP, _NONFINITE = K.EV_CRASH, K.EV_ARENA, K.EV_FLIP, K.EV_NONFINITE
+_REWARD, _TERM, _TRUNC = K.EV_REWARD, K.EV_TERM, K.EV_TRUNC
+
+
 def step_info(ev: list) -> dict[str, Any]:
     """The per-step ``info`` of one world from its row of ``core.ev`` (a list)."""
     return {
-        "reward_tracking": ev[K.EV_TRACK],
-        "reward_effort": ev[K.EV_EFFORT],
-        "reward_tilt": ev[K.EV_TILT],
-        "position_error": ev[K.EV_POS_ERR],
-        "time": ev[K.EV_TIME],
-        "crashed": ev[K.EV_CRASH] > 0.0,
-        "out_of_arena": ev[K.EV_ARENA] > 0.0,
-        "flipped": ev[K.EV_FLIP] > 0.0,
-        "nonfinite": ev[K.EV_NONFINITE] > 0.0,
+        "reward_tracking": ev[_TRACK],
+        "reward_effort": ev[_EFFORT],
+        "reward_tilt": ev[_TILT],
+        "position_error": ev[_POS_ERR],
+        "time": ev[_TIME],
+        "crashed": ev[_CRASH] > 0.0,
+        "out_of_arena": ev[_ARENA] > 0.0,
+        "flipped": ev[_FLIP] > 0.0,
+        "nonfinite": ev[_NONFINITE] > 0.0,
     }
 
 
@@ -75,6 +81,12 @@ class SplitFlyerEnv(gym.Env):
         self._state = VehicleState(core, 0)
         self._renderer: WorldRenderer | None = None
         self._has_reset = False
+        self._views()
+
+    def _views(self) -> None:
+        # world 0's rows of the core's observation and evaluation (views: the core's arrays are
+        # written in place, never rebound; rebuilt, not copied, with the env)
+        self._obs0, self._ev0 = self._core.obs[0], self._core.ev[0]
 
     # ----------------------------------------------------------------- public attributes
     @property
@@ -121,7 +133,12 @@ class SplitFlyerEnv(gym.Env):
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_renderer"] = None  # matplotlib figures are not copied; render() makes a new one
+        del state["_obs0"], state["_ev0"]  # a pickled view would be a copy, no longer the core's row
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._views()
 
     # ----------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -141,13 +158,12 @@ class SplitFlyerEnv(gym.Env):
         a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ValueError(f"action must have shape {self._act_shape}, got {a.shape}")
-        core = self._core
-        core.act_evaluate_sense(a)
-        ev = core.ev[0].tolist()
+        self._core.act_evaluate_sense(a)
+        ev = self._ev0.tolist()
         info = step_info(ev)
         if self.render_mode == "human":
             self.render()
-        return core.obs[0].copy(), ev[K.EV_REWARD], ev[K.EV_TERM] > 0.0, ev[K.EV_TRUNC] > 0.0, info
+        return self._obs0.copy(), ev[_REWARD], ev[_TERM] > 0.0, ev[_TRUNC] > 0.0, info
 
     def render(self):
         return render_frame(self, WorldRenderer)

@@ -44,7 +44,7 @@ from ..task.terms import TC_SIZE, task_constants
 from ..task.weather import Weather
 from ..trajectories import make_trajectory
 from . import _kernels as K
-from ._plan import new_step_plan, run_step_plan
+from ._plan import new_baseline_plan, new_period_plan, run_baseline_plan, run_period_plan
 from .config import (
     BASELINE_ACTION_TYPES,
     RESET_ARGS,
@@ -146,7 +146,7 @@ class FlightTaskCore:
     """
 
     # attributes that only depend on the config (restored by building the same config, not copied)
-    _STATE_CONSTANTS = ("table", "_plan")
+    _STATE_CONSTANTS = ("table", "_plan", "_run_plan")
 
     def __init__(self, cfg: EnvConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -280,54 +280,68 @@ class FlightTaskCore:
         self.weather = Weather(dr, cfg.disturbance, n, self.dt)
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
-        args = self._fused_step_args()
-        self._plan = None if args is None else new_step_plan(*args)
+        self._run_plan, self._plan = self._step_plan()
 
-    def _fused_step_args(self) -> tuple | None:
-        """The arguments of :func:`~._kernels.step_period` after the action (views of the state,
-        never rebound: a snapshot restores arrays in place; held by a :class:`~._plan.StepPlan`,
-        so that a step passes two arguments, not 73), where one compiled call can run the
-        whole env-step: a small batch (serial builds), a tabulated reference, no lab disturbance
-        (drawn between the action map and the period), and the motor / thrust_torque types or the
-        bicopter residual; None elsewhere (:meth:`act` and :meth:`evaluate_sense`)."""
+    def _step_plan(self):
+        """(runner, plan) of one compiled call per env-step (:mod:`._plan`: the arguments of
+        :func:`~._kernels.step_period` or :func:`~._kernels.step_baseline` after the action, views
+        of the state, never rebound: a snapshot restores arrays in place), or (None, None) where
+        the step takes :meth:`act` and :meth:`evaluate_sense`: a batch of parallel builds, a
+        reference not tabulated, the lab disturbance (drawn between the action map and the period)."""
         rig = self.rig
-        simple = self.action_type in (MOTOR, THRUST_TORQUE)
         if (self.N >= dynamics.PARALLEL_MIN_WORLDS or self.table is None or self.weather.disturbance is not None
-                or rig._fast_period is None or rig._onboard_att or not (simple or self.action_type == RESIDUAL)
-                or (self.is_quad and not simple)):
-            return None
-        mixer = self.mixer if (self.is_quad and self.action_type == THRUST_TORQUE) else np.zeros((0, 0))
-        mode = onboard.MODE_MOTORS if (self.action_type == MOTOR or self.is_quad) else onboard.MODE_THRUST_TORQUE
-        m = rig._meas
-        prep = (self.a_scale, self.a_offset, self._base, self.action, self._prepared, self.step_count, mixer,
-                self.motor_u, mode)
-        period = rig._fast_period
+                or rig._fast_period is None or rig._onboard_att):
+            return None, None
+        n, m = self.N, rig._meas
         measure = (rig._all, rig._mnoise, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig.board_yaw,
                    rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi, m.psi)
         evaluation = (self.table, self._no_table, self.lookahead, self.ref, self.ref_la, self._crashed_view,
                       self.nonfinite, self.consts, self.ev, self.base_u, self.obs)
-        n = self.N
-        if self.controller is None:
-            tick = (False, np.zeros((n, 0)), np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool),
-                    np.zeros(0), np.zeros(0), np.zeros(1), np.ones(n, dtype=bool), np.zeros((0, 3, 3)),
-                    np.zeros(n, dtype=bool))
+        no_det, yaw0, no_rot = np.zeros(0), np.zeros(1), np.zeros((0, 3, 3))
+        if self.action_type in (MOTOR, THRUST_TORQUE) or (self.action_type == RESIDUAL and not self.is_quad):
+            mixer = self.mixer if (self.is_quad and self.action_type == THRUST_TORQUE) else np.zeros((0, 0))
+            mode = onboard.MODE_MOTORS if (self.action_type == MOTOR or self.is_quad) else onboard.MODE_THRUST_TORQUE
+            prep = (self.a_scale, self.a_offset, self._base, self.action, self._prepared, self.step_count, mixer,
+                    self.motor_u, mode)
+            if self.controller is None:
+                tick = (False, np.zeros((n, 0)), np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool),
+                        np.zeros(0), no_det, yaw0, np.ones(n, dtype=bool), no_rot, np.zeros(n, dtype=bool))
+            else:
+                sw = self.controller.software
+                tick = (True, *sw.firmware, sw._no_det, sw._yaw0, sw._ones, sw._no_body, sw._bad)
+            return run_period_plan, new_period_plan(*prep, *rig._fast_period, *measure, *evaluation, *tick)
+        # residual_acceleration (both vehicles) and the quadcopter residual: step_baseline
+        if self.is_quad:
+            a, b = self.controller.modules
+            software = a.firmware  # (unread: the bicopter law's slots)
+            fw = tuple(zip(a.firmware, b.firmware))
+            boards, bad = self.controller._boards, a._bad
         else:
             sw = self.controller.software
-            f, i, b, c = sw.firmware
-            tick = (True, f, i, b, c, sw._no_det, sw._yaw0, sw._ones, sw._no_body, sw._bad)
-        return prep + period + measure + evaluation + tick
+            software = sw.firmware
+            fw = tuple((x, x) for x in sw.firmware)  # (unread: the quadcopter's two softwares)
+            boards, bad = _default_map(n, 2), sw._bad
+        held = self._held if self.residual_acceleration else _zero_measurement(n, rig.n_imu)
+        ref_cmd = self._ref_cmd if self.residual_acceleration else np.zeros((n, 9))
+        safety = {None: 0, "geofence": 1, "envelope": 2}[self.cfg.safety]
+        args = (self.a_scale, self.a_offset, self._base, self.action, self._prepared, self.step_count, self.u,
+                *rig._fast_period, *measure, *evaluation, self.is_quad, self.residual_acceleration, safety,
+                np.array(self.cfg.arena, dtype=float), ref_cmd, held.position, held.velocity, held.rotation, held.xi,
+                held.gyro, held.psi, *software, *fw, *boards, no_det, yaw0, np.ones(n, dtype=bool), no_rot,
+                np.zeros((0, 2, 3, 3)), bad)
+        return run_baseline_plan, new_baseline_plan(*args)
 
     def act_evaluate_sense(self, actions: np.ndarray) -> None:
         """:meth:`act` then :meth:`evaluate_sense` (no world resets between them): one compiled
-        call where :meth:`_fused_step_args` allows it (the same floats as the two calls)."""
+        call where :meth:`_step_plan` allows it (the same floats as the two calls)."""
         plan = self._plan
         a = actions
-        if plan is None or type(a) is not np.ndarray or a.dtype.char not in "fd" or not a.flags.c_contiguous \
-                or self.noise.streams() is None:
+        # (outside reset_worlds the per-world streams are always the kernel's to draw from)
+        if plan is None or type(a) is not np.ndarray or a.dtype.char not in "fd" or not a.flags.c_contiguous:
             self.act(a)
             self.evaluate_sense()
             return
-        code = run_step_plan(plan, a)
+        code = self._run_plan(plan, a)
         if code != K.STEP_OK:
             self._step_error(code, a)
         if self.weather.gusts:  # the wind of the next period (nothing in this step's evaluation reads it)
@@ -335,14 +349,19 @@ class FlightTaskCore:
         self._ref_stale = False
 
     def _step_error(self, code: int, a: np.ndarray) -> None:
-        """Raise what the separate path raises for :func:`~._kernels.step_period`'s ``code``."""
+        """Raise what the separate path raises for the step kernel's ``code``."""
         if code >= 0:
             self._bad_action(code, a)
         if code == K.STEP_BAD_COMMAND:
             u = self._prepared
             raise ValueError(f"command contains non-finite values: {u[~np.isfinite(u)][:4]}")
-        self._run_baseline(self.rig._meas)  # the tick raises its own error (it changed nothing)
-        raise AssertionError(f"step_period returned {code}")  # pragma: no cover
+        # the tick raises its own error (it changed nothing): in the action part with the
+        # acceleration residual (on the held measurement), else after the period
+        if self.residual_acceleration:
+            self._run_baseline(self._held, ref=self._ref_cmd)
+        else:
+            self._run_baseline(self.rig._meas)
+        raise AssertionError(f"the step's kernel returned {code}")  # pragma: no cover
 
     def _bad_action(self, bad: int, a: np.ndarray) -> None:
         w, i = divmod(int(bad), self.act_dim)
