@@ -116,8 +116,10 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
         from stable_baselines3 import PPO
 
         p = cfg.ppo
+        # SB3's Adam (eps 1e-5) over all tensors at once (foreach): the same updates bit for bit, fewer
+        # small-tensor calls per gradient step (fused=True is ~4x cheaper still but rounds differently)
         policy_kwargs = dict(net_arch=dict(pi=list(cfg.net_arch), vf=list(cfg.net_arch)), activation_fn=act,
-                             log_std_init=cfg.log_std_init)
+                             log_std_init=cfg.log_std_init, optimizer_kwargs=dict(eps=1e-5, foreach=True))
         policy = "MlpPolicy"
         if cfg.central_critic:
             from .mappo import CentralCriticPolicy
@@ -218,16 +220,19 @@ def _callbacks(cfg: TrainConfig, run: Path, n_env: int, wall_before: float, t_se
             self.recent: list[float] = []
 
         def _on_step(self) -> bool:
+            # one pass over the infos, then whole-batch arithmetic (a per-world loop of numpy scalar
+            # updates cost as much as the policy's forward pass); the same sums in the same order
             infos, dones = self.locals["infos"], self.locals["dones"]
-            for i, info in enumerate(infos):
-                e = info.get("position_error")
-                if e is not None:
-                    self.sq[i] += e * e
-                    self.n[i] += 1
-                if dones[i] and self.n[i] > 0:
-                    self.recent.append(float(np.sqrt(self.sq[i] / self.n[i])))
-                    self.sq[i] = self.n[i] = 0.0
-            self.recent = self.recent[-100:]
+            vals = [info.get("position_error") for info in infos]
+            has = np.array([v is not None for v in vals])
+            e = np.array([0.0 if v is None else v for v in vals], dtype=float)
+            self.sq[has] += e[has] * e[has]
+            self.n[has] += 1
+            ended = np.flatnonzero(np.asarray(dones) & (self.n > 0))
+            if ended.size:
+                self.recent += [float(r) for r in np.sqrt(self.sq[ended] / self.n[ended])]
+                self.sq[ended] = self.n[ended] = 0.0
+                self.recent = self.recent[-100:]
             if self.recent:
                 self.logger.record("rollout/ep_pos_rms", float(np.mean(self.recent)))
             self.logger.record("time/wall_clock_s", wall_before + time.time() - t_session)
