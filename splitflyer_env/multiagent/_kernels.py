@@ -245,19 +245,58 @@ def map_actions(a, done, docked, cs, mixer, a_out, motors, thrust, tau):
                 motors[r, k, 1] = 0.0
 
 
+@_inline
+def _body(r, k, docked, alive, xq, xm, half_quad, half_module):
+    """Body slot (robot ``r``, slot ``k``) for the collision check: (present, x, y, z, half-height);
+    a docked robot is one body in slot 0 (the quadcopter's), a split one its live modules."""
+    if docked[r] != 0:
+        if k != 0:
+            return False, 0.0, 0.0, 0.0, 0.0
+        return True, xq[r, 0], xq[r, 1], xq[r, 2], half_quad
+    m = 2 * r + k
+    return alive[r, k] != 0, xm[m, 0], xm[m, 1], xm[m, 2], half_module
+
+
+@_inline
+def _collides(r, k, K, docked, alive, xq, xm, diameter, half_quad, half_module):
+    """The body of agent (``r``, ``k``) overlaps another body of its arena (robots ``K (r // K)`` ...;
+    upright cylinders of ``diameter`` / 2 radius: horizontal centre distance below ``diameter``
+    and vertical below the sum of the half-heights), as
+    :meth:`splitflyer_env.world.SplitFlyerWorld.collisions` (the same comparisons)."""
+    kk = 0 if docked[r] != 0 else k  # a docked robot's single body stands for both of its modules
+    on, x, y, z, h = _body(r, kk, docked, alive, xq, xm, half_quad, half_module)
+    if not on:
+        return False
+    first = (r // K) * K
+    for s in range(first, first + K):
+        for j in range(2):
+            if s == r and j == kk:
+                continue
+            on2, x2, y2, z2, h2 = _body(s, j, docked, alive, xq, xm, half_quad, half_module)
+            if not on2:
+                continue
+            dx = x - x2
+            dy = y - y2
+            if math.sqrt(dx * dx + dy * dy) < diameter and abs(z - z2) < h + h2:
+                return True
+    return False
+
+
 def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, xq, xm,
-                        a, crashed_q, crashed_m, nonfinite, collision, done, docked_now, dock_done, bonus, cs, tc, ref,
+                        a, crashed_q, crashed_m, nonfinite, geometry, done, docked_now, dock_done, bonus, cs, tc, ref,
                         terms, terminated, truncated, gone):
     """One step's evaluation of every agent in one pass: each agent's reference at its arena's step
     ``step_count[r // K]`` into ``ref`` (:func:`reference_at`); its reward terms and flags
     (``terms`` (R, 2, T_SIZE)) from the true state of the body its module is on (``xq`` (R, 17)
     quadcopters, ``xm`` (2R, 15) modules): the module task's
     :func:`~splitflyer_env.task.terms.module_terms` (task constants ``tc``), then the collision
-    flag, one end for both agents of a docked body, the time limit, done agents inert; the re-docking terms (``docked_now`` robots: ``bonus`` to both agents' reward; ``dock_done``
+    flag (:func:`_collides`, ``geometry`` = (diameter, half-height docked, half-height split), m), one
+    end for both agents of a docked body, the time limit, done agents inert; the re-docking terms (``docked_now`` robots: ``bonus`` to both agents' reward; ``dock_done``
     finite: ``redocked``), then ``terminated`` / ``truncated`` (R, 2) bool, ``done`` latched and
     ``gone`` (R, 2): split modules that ended now (they leave the simulation). Returns how many."""
     R = xq.shape[0]
     eff_dim = int(cs[C_EFF_DIM])
+    diameter, half_quad, half_module = geometry[0], geometry[1], geometry[2]
     n_gone = 0
     for r in nb.prange(R):
         step = step_count[r // K]
@@ -265,6 +304,7 @@ def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hove
         for k in range(2):
             reference_at(r, k, step, dock, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs, ref[r, k])
         for k in range(2):
+            hit = _collides(r, k, K, docked, alive, xq, xm, diameter, half_quad, half_module)
             o = terms[r, k]
             if dock:
                 x = xq[r]
@@ -273,8 +313,8 @@ def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hove
                 x = xm[2 * r + k]
                 crash = crashed_m[2 * r + k] != 0 and alive[r, k] != 0
             term = module_terms(x, ref[r, k], a[r, k], eff_dim, crash, nonfinite[r, k] != 0, tc, o)
-            o[T_COLLISION] = 1.0 if collision[r, k] else 0.0
-            o[T_TERM] = 1.0 if (term or collision[r, k]) else 0.0
+            o[T_COLLISION] = 1.0 if hit else 0.0
+            o[T_TERM] = 1.0 if (term or hit) else 0.0
             o[T_TIME] = step * cs[C_DT]
         if dock:
             t = max(terms[r, 0, T_TERM], terms[r, 1, T_TERM])

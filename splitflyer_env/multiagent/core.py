@@ -42,7 +42,7 @@ from ..task.terms import TERM_FLAGS as TASK_TERM_FLAGS
 from ..task.terms import TERM_FLOATS as TASK_TERM_FLOATS
 from ..task.weather import Weather
 from ..trajectories import PATH_SHAPES, PhasedTrajectory, path_box, path_offsets
-from ..world import N_MODULES, SplitFlyerWorld, rest_height
+from ..world import MODULE_HALF_HEIGHT, N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
 
 SPLITS = ("never", "ground", "midair", "start_split", "midair_redock", "start_split_dock")
@@ -344,7 +344,7 @@ class MultiAgentTaskCore:
 
     # attributes that only depend on the config (rebuilt from it, not copied by snapshots)
     _STATE_CONSTANTS = ("quad_tab", "mod_tab", "cs", "tc", "mixer", "hover", "goal", "la_steps", "robot_offset",
-                        "_quad_boards", "_module_sel", "_module_row", "_enable", "base_norm", "layout",
+                        "_quad_boards", "_module_sel", "_module_row", "_enable", "base_norm", "layout", "_geometry",
                         # per-step scratch of the compiled calls (written whole before each read) and the
                         # argument tuples of the boards' compiled period (views of the softwares' state)
                         "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
@@ -504,7 +504,9 @@ class MultiAgentTaskCore:
         self._thrust = np.zeros((R, N_MODULES))
         self._tau = np.zeros((R, N_MODULES, 2))
         self._nonfinite = np.zeros((R, N_MODULES), dtype=bool)
-        self._no_collision = np.zeros((R, N_MODULES), dtype=bool)
+        # the world's collision cylinders (SplitFlyerWorld.collisions): diameter, half-height docked and split, m
+        self._geometry = np.array([2 * (p.cw.arm_length + p.cw.prop_radius), MODULE_HALF_HEIGHT + 0.5 * p.module_offset,
+                                   MODULE_HALF_HEIGHT])
         self._all_robots = np.arange(R, dtype=np.int64)
         self._due = np.zeros(R, dtype=bool)  # split_due's robots
         self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
@@ -842,17 +844,15 @@ class MultiAgentTaskCore:
         wl = self.world
         if self.redock:
             self._latch()
-        # collisions are possible only between split modules or between robots of one arena
-        collision = wl.collisions(self.K) if (self.K > 1 or not wl.docked.all()) else self._no_collision
         R = self.R
         # fresh flag arrays each step (callers may keep the last step's)
         terminated = np.empty((R, N_MODULES), dtype=bool)
         truncated = np.empty((R, N_MODULES), dtype=bool)
-        # references, terms, the re-docking bonus, the flags and the done latch in one compiled pass
+        # references, collisions, terms, the re-docking bonus, the flags and the done latch in one compiled pass
         n_gone = KN.evaluate_step(
             self.step_count, self.K, wl.docked.view(np.uint8), wl.module_alive, self.split_at, self.split_done_t,
             self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, wl.quad.sim.state, wl.modules.sim.state,
-            self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, collision, self.done,
+            self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, self._geometry, self.done,
             self._docked_now, self.dock_done_t, DOCKING_BONUS, self.cs, self.tc, self.ref, self._terms, terminated,
             truncated, self._gone)
         self.reward = self._terms[..., T_REWARD]
