@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import platform
 import re
 import subprocess
 import sys
 import time
+import types
 import zipfile
 from pathlib import Path
 
@@ -139,7 +141,43 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
                     ent_coef=s.ent_coef, policy_kwargs=policy_kwargs, **common)
     if cfg.residual_init:
         zero_last_layer(model, cfg.log_std_init)
+    lean_rollout_forward(model.policy)
     return model
+
+
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch.distributions.Normal.log_prob's constant
+
+
+def lean_rollout_forward(policy) -> bool:
+    """Give a plain SB3 ``MlpPolicy`` (diagonal Gaussian, one flatten extractor) a forward pass
+    without distribution objects: the per-step call of PPO's rollouts, where building a ``Normal``
+    (and checking its arguments) costs about a quarter of the pass at 64 worlds. The same ops in the
+    same order (``Normal.sample`` / ``log_prob``, summed over the action dims), so the actions, values
+    and log-probabilities are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py).
+    The gradient phase (``evaluate_actions``) and ``predict`` keep SB3's own code. Returns whether it
+    applied (other policies, e.g. MAPPO's central critic, keep their forward)."""
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    if type(policy) is not ActorCriticPolicy or not isinstance(policy.action_dist, DiagGaussianDistribution) \
+            or not policy.share_features_extractor or not isinstance(policy.features_extractor, FlattenExtractor):
+        return False
+    # an instance attribute, bound (a deep copy rebinds it): the saved model (state dict + class) stays plain SB3
+    policy.forward = types.MethodType(_lean_forward, policy)
+    return True
+
+
+def _lean_forward(self, obs, deterministic: bool = False):
+    import torch
+
+    latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
+    values = self.value_net(latent_vf)
+    mean = self.action_net(latent_pi)
+    std = torch.ones_like(mean) * self.log_std.exp()  # DiagGaussianDistribution.proba_distribution
+    actions = mean if deterministic else torch.normal(mean, std)  # Normal.sample
+    log_prob = (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)  # Normal.log_prob
+    return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
 
 def _local_dim(venv) -> int:
@@ -316,6 +354,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, argv: lis
     venv = wrap_normalize(cfg, make_env(cfg, seed=cfg.env_seed + done_steps), ckpt_vn)
     if ckpt is not None:
         model = load_model(ckpt, cfg.algo, env=venv)
+        lean_rollout_forward(model.policy)
     else:
         model = make_model(cfg, venv)
     part = run / "logs" / f"part_{len(sessions):03d}"
