@@ -39,6 +39,8 @@ import math
 
 import numpy as np
 
+from ._jit import jit
+
 ARENA_HALF_EXTENT = np.array([1.5, 1.5])  # m, x/y half-widths of the 3 x 3 m arena
 ARENA_HEIGHT = 2.5  # m
 
@@ -415,6 +417,41 @@ class RandomTrajectory(Trajectory):
         v = (self.amp * self.omega * c).sum(-1)
         a = -(self.amp * self.omega**2 * s).sum(-1)
         return p, v, a
+
+
+@jit()
+def random_reference(amp, omega, phase, center, step, dt, la_steps, ref, ref_la):
+    """The envs' reference of a :class:`RandomTrajectory` (its ``amp``, ``omega``, ``phase``,
+    ``center``) at each world's time ``step * dt``: ``ref[w]`` = (p, v, a), ``ref_la[w, j]`` = p at
+    ``t + la_steps[j] * dt``. The floats of ``__call__`` (same operations, same order; numpy's sum
+    of the 3 components is left to right, its sin / cos those of the C library)."""
+    for w in range(step.shape[0]):
+        t = step[w] * dt
+        for i in range(3):
+            sp = 0.0
+            sv = 0.0
+            sa = 0.0
+            for m in range(amp.shape[2]):
+                arg = omega[w, i, m] * t + phase[w, i, m]
+                s, c = math.sin(arg), math.cos(arg)
+                am, om = amp[w, i, m], omega[w, i, m]
+                if m == 0:
+                    sp, sv, sa = am * s, am * om * c, am * (om * om) * s
+                else:
+                    sp += am * s
+                    sv += am * om * c
+                    sa += am * (om * om) * s
+            ref[w, i] = center[i] + sp
+            ref[w, 3 + i] = sv
+            ref[w, 6 + i] = -sa
+        for j in range(la_steps.shape[0]):
+            tj = t + la_steps[j] * dt
+            for i in range(3):
+                sp = 0.0
+                for m in range(amp.shape[2]):
+                    v = amp[w, i, m] * math.sin(omega[w, i, m] * tj + phase[w, i, m])
+                    sp = v if m == 0 else sp + v
+                ref_la[w, j, i] = center[i] + sp
 
 
 # --------------------------------------------------------------------------- relative paths

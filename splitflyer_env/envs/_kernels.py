@@ -42,6 +42,7 @@ from ..task.terms import (
     TC_SIZE,
     module_terms,
 )
+from ..trajectories import random_reference
 
 _jit = jit()
 
@@ -55,6 +56,10 @@ C_MAX_STEPS, C_DT = range(2)
 C_VEC = 2
 C_TASK = C_VEC  # the task constants row (TC_SIZE)
 C_BASE = C_TASK + TC_SIZE  # tt_offset (base_dim), then tt_scale (base_dim)
+
+
+# where the reference comes from (the core's table, ReferenceWindow or RandomTrajectory)
+REF_TABLE, REF_WINDOW, REF_RANDOM = range(3)
 
 
 def consts_size(base_dim: int) -> int:
@@ -128,6 +133,47 @@ def lookup_reference(table, step, la_steps, ref, ref_la):
 
 
 @_jit
+def window_fresh(base, width, last, la_steps, step, ahead):
+    """Whether every world's look-up at ``step + ahead`` stays inside its window of a
+    :class:`~.core.ReferenceWindow` (rows ``base`` .. ``base + width - 1``)."""
+    la_max = 0
+    for j in range(la_steps.shape[0]):
+        la_max = max(la_max, la_steps[j])
+    for w in range(step.shape[0]):
+        k = min(step[w] + ahead, last)
+        if k < base[w] or min(k + la_max, last) >= base[w] + width:
+            return False
+    return True
+
+
+@_jit
+def window_lookup(rows, base, last, la_steps, step, ref, ref_la):
+    """:func:`lookup_reference` from the windows of a :class:`~.core.ReferenceWindow` (``rows``
+    (N, width, 9) from row ``base[w]`` on, every look-up inside its window: :func:`window_fresh`)."""
+    for w in range(step.shape[0]):
+        k = min(step[w], last)
+        r = k - base[w]
+        for i in range(9):
+            ref[w, i] = rows[w, r, i]
+        for j in range(la_steps.shape[0]):
+            kj = min(k + la_steps[j], last) - base[w]
+            for i in range(3):
+                ref_la[w, j, i] = rows[w, kj, i]
+
+
+@_jit
+def update_reference(kind, table, win_rows, win_base, win_last, amp, omega, phase, center, dt, step, la_steps, ref,
+                     ref_la):
+    """The reference at each world's step, from the source ``kind`` (``REF_*``)."""
+    if kind == REF_TABLE:
+        lookup_reference(table, step, la_steps, ref, ref_la)
+    elif kind == REF_WINDOW:
+        window_lookup(win_rows, win_base, win_last, la_steps, step, ref, ref_la)
+    else:
+        random_reference(amp, omega, phase, center, step, dt, la_steps, ref, ref_la)
+
+
+@_jit
 def _evaluate(w, state, crashed, nonfinite, ref, a, consts, step, ev):
     o = ev[w]
     tc = consts[C_TASK:C_TASK + TC_SIZE]
@@ -189,6 +235,17 @@ evaluate_observe_parallel = jit(parallel=True)(_clone(_evaluate_observe_impl, "e
 # in one call, each the same compiled function as on the separate path (same floats, same order).
 STEP_OK, STEP_BAD_COMMAND = -1, -2  # step_period's codes besides a bad action's flat index (>= 0)
 STEP_TICK_ERROR = -3  # -3 - the ground tick's error code
+STEP_REFILL = -(1 << 40)  # a ReferenceWindow must be refilled before this step (nothing was changed)
+
+
+@_jit
+def _first_nonfinite(a):
+    """The flat index of the first non-finite entry of the C-contiguous ``a``, or -1."""
+    flat = a.reshape(a.size)
+    for i in range(flat.shape[0]):
+        if not math.isfinite(flat[i]):
+            return i
+    return -1
 
 
 @_jit
@@ -217,23 +274,29 @@ def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, 
                 x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active,
                 est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams,
                 worlds, mnoise, heads, pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot,
-                m_xi, m_psi, table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
+                m_xi, m_psi, table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center, dt,
+                la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
                 tick, F, I, B, C, no_det, yaw0, armed, no_rot, bad):
     """One env-step of the motor / thrust_torque / bicopter residual action types (the core's
     ``act`` then ``evaluate_sense``): :func:`prepare_action` of ``a`` (1-D: world 0; else (N, A)),
     :func:`mix` (``mixer`` (0, 0): none), the rig's control period (``mode``, noise drawn from
-    ``streams``), its mocap sample, then with ``tick`` the reference and the bicopter baseline's
-    ground tick into ``base_u`` (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`,
-    placeholders), and :func:`evaluate_observe`. Returns ``STEP_OK``, a bad action's flat index
+    ``streams``), its mocap sample, the reference (:func:`update_reference` from ``ref_kind``'s
+    source: ``table``, the window ``win_*`` or the random trajectory's ``amp``, ``omega``,
+    ``phase``, ``center``), with ``tick`` the bicopter baseline's ground tick into ``base_u``
+    (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`, placeholders), and
+    :func:`evaluate_observe`. Returns ``STEP_OK``, a bad action's flat index or ``STEP_REFILL``
     (nothing changed), ``STEP_BAD_COMMAND`` (the rig's non-finite command) or ``STEP_TICK_ERROR``
     - the tick's error code (the tick changed nothing; the caller raises). ``no_table`` (0, 9):
-    the evaluation's table once the tick has looked the reference up."""
-    if a.ndim == 1:
-        bad_a = prepare_action_1(a, scale, offset, base, action, prepared, step)
-    else:
-        bad_a = prepare_action(a, scale, offset, base, action, prepared, step)
+    the evaluation's table once the reference is looked up."""
+    bad_a = _first_nonfinite(a)
     if bad_a >= 0:
         return bad_a
+    if ref_kind == REF_WINDOW and not window_fresh(win_base, win_rows.shape[1], win_last, la_steps, step, 1):
+        return STEP_REFILL  # nothing changed: the caller refills the window at the coming step
+    if a.ndim == 1:
+        prepare_action_1(a, scale, offset, base, action, prepared, step)
+    else:
+        prepare_action(a, scale, offset, base, action, prepared, step)
     u_in = prepared
     if mixer.shape[0] > 0:
         mix(prepared, mixer, motor_u)
@@ -247,8 +310,11 @@ def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, 
         _flag_nonfinite_status(status, nonfinite)
     mocap_measure(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
                   m_pos, m_rot, m_xi, streams, m_psi)
+    if tick or ref_kind != REF_TABLE:
+        update_reference(ref_kind, table, win_rows, win_base, win_last, amp, omega, phase, center, dt, step, la_steps,
+                         ref, ref_la)
+        table = no_table
     if tick:
-        lookup_reference(table, step, la_steps, ref, ref_la)
         err = ground_tick_rows(worlds, m_pos, vel, m_rot, m_xi, gyro, no_det, ref, yaw0, armed, no_rot, no_rot, True,
                                bad, base_u, F, I, B, C)
         if err >= 0:
@@ -258,7 +324,6 @@ def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, 
                 if bad[j]:
                     nonfinite[worlds[j]] = True
         _zero_nonfinite_commands(base_u, nonfinite)
-        table = no_table
     evaluate_observe(table, la_steps, ref, ref_la, x, crashed, nonfinite, action, consts, step, ev,
                      m_pos, vel, m_rot, gyro, m_psi, base_u, obs)
     return STEP_OK
@@ -280,8 +345,8 @@ def step_baseline(a, scale, offset, base, action, prepared, step, u,
                   x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active,
                   est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams,
                   worlds, mnoise, heads, pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot,
-                  m_xi, m_psi, table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
-                  quad, accel_residual, safety, arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi,
+                  m_xi, m_psi, table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center,
+                  dt, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, quad, accel_residual, safety, arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi,
                   F, I, B, C, fw_f, fw_i, fw_b, fw_c, sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad):
     """:func:`step_period` of the baseline action types that :func:`step_period` does not run:
     ``residual_acceleration`` (bicopter and quadcopter: the residual through the safety layer
@@ -293,12 +358,15 @@ def step_baseline(a, scale, offset, base, action, prepared, step, u,
     ``F, I, B, C``, the quadcopter's two the tuples ``fw_*``. Returns as :func:`step_period`
     (``STEP_TICK_ERROR`` - code: of the tick of this step, in the action part with
     ``accel_residual``, else after the period)."""
-    if a.ndim == 1:
-        bad_a = prepare_action_1(a, scale, offset, base, action, prepared, step)
-    else:
-        bad_a = prepare_action(a, scale, offset, base, action, prepared, step)
+    bad_a = _first_nonfinite(a)
     if bad_a >= 0:
         return bad_a
+    if ref_kind == REF_WINDOW and not window_fresh(win_base, win_rows.shape[1], win_last, la_steps, step, 1):
+        return STEP_REFILL  # nothing changed: the caller refills the window at the coming step
+    if a.ndim == 1:
+        prepare_action_1(a, scale, offset, base, action, prepared, step)
+    else:
+        prepare_action(a, scale, offset, base, action, prepared, step)
     if accel_residual:
         if safety == 2:
             tube_inplace(prepared, h_pos, h_vel, ref, TUBE[0], TUBE[1], TUBE_LOOKAHEAD)
@@ -342,7 +410,8 @@ def step_baseline(a, scale, offset, base, action, prepared, step, u,
         _flag_nonfinite_status(status, nonfinite)
     mocap_measure(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
                   m_pos, m_rot, m_xi, streams, m_psi)
-    lookup_reference(table, step, la_steps, ref, ref_la)
+    update_reference(ref_kind, table, win_rows, win_base, win_last, amp, omega, phase, center, dt, step, la_steps, ref,
+                     ref_la)
     if accel_residual:  # held for the next step's ground tick
         for w in range(m_pos.shape[0]):
             for i in range(3):

@@ -24,9 +24,9 @@ PERIOD_PLAN_FIELDS = (
     "subs", "sp", "bias", "gyro", "psi", "arm", "wp", "gp", "feet", "ext", "plat", "diag", "status", "ucmd",
     "active", "est_on", "acc_noise", "acc_bias", "board_pos", "v_prev", "w_prev", "accel", "q_est", "integral",
     "streams", "worlds", "mnoise", "heads", "pos_buf", "rot_buf", "psi_hist", "board_yaw", "last_pos", "vel",
-    "fresh", "m_pos", "m_rot", "m_xi", "m_psi", "table", "no_table", "la_steps", "ref", "ref_la", "crashed",
-    "nonfinite", "consts", "ev", "base_u", "obs", "tick", "F", "I", "B", "C", "no_det", "yaw0", "armed", "no_rot",
-    "bad"
+    "fresh", "m_pos", "m_rot", "m_xi", "m_psi", "table", "no_table", "ref_kind", "win_rows", "win_base",
+    "win_last", "amp", "omega", "phase", "center", "dt", "la_steps", "ref", "ref_la", "crashed", "nonfinite",
+    "consts", "ev", "base_u", "obs", "tick", "F", "I", "B", "C", "no_det", "yaw0", "armed", "no_rot", "bad"
 )
 
 
@@ -48,15 +48,17 @@ def new_period_plan(scale, offset, base, action, prepared, step, mixer, motor_u,
                     subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active, est_on,
                     acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams, worlds,
                     mnoise, heads, pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot, m_xi,
-                    m_psi, table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs,
-                    tick, F, I, B, C, no_det, yaw0, armed, no_rot, bad):
+                    m_psi, table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center, dt,
+                    la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, tick, F, I, B, C, no_det,
+                    yaw0, armed, no_rot, bad):
     """A :class:`PeriodPlan` of these arrays and scalars (views, not copies)."""
     return PeriodPlan(scale, offset, base, action, prepared, step, mixer, motor_u, mode, x, noise, ticks, subs, sp,
                       bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active, est_on, acc_noise,
                       acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral, streams, worlds, mnoise, heads,
                       pos_buf, rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot, m_xi, m_psi,
-                      table, no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, tick, F,
-                      I, B, C, no_det, yaw0, armed, no_rot, bad)
+                      table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center, dt,
+                      la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, tick, F, I, B, C, no_det,
+                      yaw0, armed, no_rot, bad)
 
 
 @jit()
@@ -69,9 +71,11 @@ def run_period_plan(plan, a):
                        plan.board_pos, plan.v_prev, plan.w_prev, plan.accel, plan.q_est, plan.integral,
                        plan.streams, plan.worlds, plan.mnoise, plan.heads, plan.pos_buf, plan.rot_buf,
                        plan.psi_hist, plan.board_yaw, plan.last_pos, plan.vel, plan.fresh, plan.m_pos, plan.m_rot,
-                       plan.m_xi, plan.m_psi, plan.table, plan.no_table, plan.la_steps, plan.ref, plan.ref_la,
-                       plan.crashed, plan.nonfinite, plan.consts, plan.ev, plan.base_u, plan.obs, plan.tick,
-                       plan.F, plan.I, plan.B, plan.C, plan.no_det, plan.yaw0, plan.armed, plan.no_rot, plan.bad)
+                       plan.m_xi, plan.m_psi, plan.table, plan.no_table, plan.ref_kind, plan.win_rows,
+                       plan.win_base, plan.win_last, plan.amp, plan.omega, plan.phase, plan.center, plan.dt,
+                       plan.la_steps, plan.ref, plan.ref_la, plan.crashed, plan.nonfinite, plan.consts, plan.ev,
+                       plan.base_u, plan.obs, plan.tick, plan.F, plan.I, plan.B, plan.C, plan.no_det, plan.yaw0,
+                       plan.armed, plan.no_rot, plan.bad)
 
 
 # step_baseline's arguments after the action, in its order
@@ -80,10 +84,11 @@ BASELINE_PLAN_FIELDS = (
     "gyro", "psi", "arm", "wp", "gp", "feet", "ext", "plat", "diag", "status", "ucmd", "active", "est_on",
     "acc_noise", "acc_bias", "board_pos", "v_prev", "w_prev", "accel", "q_est", "integral", "streams", "worlds",
     "mnoise", "heads", "pos_buf", "rot_buf", "psi_hist", "board_yaw", "last_pos", "vel", "fresh", "m_pos", "m_rot",
-    "m_xi", "m_psi", "table", "no_table", "la_steps", "ref", "ref_la", "crashed", "nonfinite", "consts", "ev",
-    "base_u", "obs", "quad", "accel_residual", "safety", "arena", "ref_cmd", "h_pos", "h_vel", "h_rot", "h_xi",
-    "h_gyro", "h_psi", "F", "I", "B", "C", "fw_f", "fw_i", "fw_b", "fw_c", "sel", "row", "enable", "no_det",
-    "yaw0", "armed", "no_rot", "no_att", "bad"
+    "m_xi", "m_psi", "table", "no_table", "ref_kind", "win_rows", "win_base", "win_last", "amp", "omega", "phase",
+    "center", "dt", "la_steps", "ref", "ref_la", "crashed", "nonfinite", "consts", "ev", "base_u", "obs", "quad",
+    "accel_residual", "safety", "arena", "ref_cmd", "h_pos", "h_vel", "h_rot", "h_xi", "h_gyro", "h_psi", "F", "I",
+    "B", "C", "fw_f", "fw_i", "fw_b", "fw_c", "sel", "row", "enable", "no_det", "yaw0", "armed", "no_rot",
+    "no_att", "bad"
 )
 
 
@@ -105,17 +110,19 @@ def new_baseline_plan(scale, offset, base, action, prepared, step, u, x, noise, 
                       psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active, est_on, acc_noise, acc_bias,
                       board_pos, v_prev, w_prev, accel, q_est, integral, streams, worlds, mnoise, heads, pos_buf,
                       rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot, m_xi, m_psi, table,
-                      no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, quad,
-                      accel_residual, safety, arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, F, I, B, C,
-                      fw_f, fw_i, fw_b, fw_c, sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad):
+                      no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center, dt, la_steps,
+                      ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, quad, accel_residual, safety,
+                      arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, F, I, B, C, fw_f, fw_i, fw_b, fw_c,
+                      sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad):
     """A :class:`BaselinePlan` of these arrays and scalars (views, not copies)."""
     return BaselinePlan(scale, offset, base, action, prepared, step, u, x, noise, ticks, subs, sp, bias, gyro, psi,
                         arm, wp, gp, feet, ext, plat, diag, status, ucmd, active, est_on, acc_noise, acc_bias,
                         board_pos, v_prev, w_prev, accel, q_est, integral, streams, worlds, mnoise, heads, pos_buf,
                         rot_buf, psi_hist, board_yaw, last_pos, vel, fresh, m_pos, m_rot, m_xi, m_psi, table,
-                        no_table, la_steps, ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, quad,
-                        accel_residual, safety, arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, F, I, B,
-                        C, fw_f, fw_i, fw_b, fw_c, sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad)
+                        no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase, center, dt, la_steps,
+                        ref, ref_la, crashed, nonfinite, consts, ev, base_u, obs, quad, accel_residual, safety,
+                        arena, ref_cmd, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, F, I, B, C, fw_f, fw_i, fw_b,
+                        fw_c, sel, row, enable, no_det, yaw0, armed, no_rot, no_att, bad)
 
 
 @jit()
@@ -128,9 +135,10 @@ def run_baseline_plan(plan, a):
                          plan.v_prev, plan.w_prev, plan.accel, plan.q_est, plan.integral, plan.streams,
                          plan.worlds, plan.mnoise, plan.heads, plan.pos_buf, plan.rot_buf, plan.psi_hist,
                          plan.board_yaw, plan.last_pos, plan.vel, plan.fresh, plan.m_pos, plan.m_rot, plan.m_xi,
-                         plan.m_psi, plan.table, plan.no_table, plan.la_steps, plan.ref, plan.ref_la, plan.crashed,
-                         plan.nonfinite, plan.consts, plan.ev, plan.base_u, plan.obs, plan.quad,
-                         plan.accel_residual, plan.safety, plan.arena, plan.ref_cmd, plan.h_pos, plan.h_vel,
-                         plan.h_rot, plan.h_xi, plan.h_gyro, plan.h_psi, plan.F, plan.I, plan.B, plan.C, plan.fw_f,
-                         plan.fw_i, plan.fw_b, plan.fw_c, plan.sel, plan.row, plan.enable, plan.no_det, plan.yaw0,
-                         plan.armed, plan.no_rot, plan.no_att, plan.bad)
+                         plan.m_psi, plan.table, plan.no_table, plan.ref_kind, plan.win_rows, plan.win_base,
+                         plan.win_last, plan.amp, plan.omega, plan.phase, plan.center, plan.dt, plan.la_steps,
+                         plan.ref, plan.ref_la, plan.crashed, plan.nonfinite, plan.consts, plan.ev, plan.base_u,
+                         plan.obs, plan.quad, plan.accel_residual, plan.safety, plan.arena, plan.ref_cmd,
+                         plan.h_pos, plan.h_vel, plan.h_rot, plan.h_xi, plan.h_gyro, plan.h_psi, plan.F, plan.I,
+                         plan.B, plan.C, plan.fw_f, plan.fw_i, plan.fw_b, plan.fw_c, plan.sel, plan.row,
+                         plan.enable, plan.no_det, plan.yaw0, plan.armed, plan.no_rot, plan.no_att, plan.bad)

@@ -42,7 +42,7 @@ from ..task.options import parse_reset_options
 from ..task.safety import apply_safety
 from ..task.terms import TC_SIZE, task_constants
 from ..task.weather import Weather
-from ..trajectories import make_trajectory
+from ..trajectories import make_trajectory, random_reference
 from . import _kernels as K
 from ._plan import new_baseline_plan, new_period_plan, run_baseline_plan, run_period_plan
 from .config import (
@@ -104,6 +104,12 @@ class ReferenceWindow:
 
     def lookup(self, step: np.ndarray, ref: np.ndarray, ref_la: np.ndarray) -> None:
         """``ref[w]`` = row ``step[w]`` (p, v, a), ``ref_la[w, j]`` = p of row ``step[w] + la[j]``."""
+        if not K.window_fresh(self.base, self.width, self.last, self.la, step, 0):
+            self.refill(step)
+        K.window_lookup(self.rows, self.base, self.last, self.la, step, ref, ref_la)
+
+    def refill(self, step: np.ndarray) -> None:
+        """A new window, starting at its step, for each world whose look-up at ``step`` would leave its own."""
         k = np.minimum(step, self.last)
         hi = np.minimum(k + (self.la.max() if self.la.size else 0), self.last)
         stale = (k < self.base) | (hi >= self.base + self.width)
@@ -112,10 +118,6 @@ class ReferenceWindow:
             self.base[w] = k[w]
             steps = np.minimum(k[w, None] + self._offsets[None, :], self.last)
             self.rows[w] = reference_rows(self.traj, steps.reshape(-1), self.dt).reshape(len(w), self.width, 9)
-        ref[:] = self.rows[self._all, k - self.base]
-        if self.la.size:
-            kj = np.minimum(k[:, None] + self.la[None, :], self.last) - self.base[:, None]
-            ref_la[:] = self.rows[self._all[:, None], kj, 0:3]
 
 
 _HELD_FIELDS = ("position", "velocity", "rotation", "xi", "gyro", "psi")  # what the ground tick and the observation read
@@ -286,17 +288,25 @@ class FlightTaskCore:
         """(runner, plan) of one compiled call per env-step (:mod:`._plan`: the arguments of
         :func:`~._kernels.step_period` or :func:`~._kernels.step_baseline` after the action, views
         of the state, never rebound: a snapshot restores arrays in place), or (None, None) where
-        the step takes :meth:`act` and :meth:`evaluate_sense`: a batch of parallel builds, a
-        reference not tabulated, the lab disturbance (drawn between the action map and the period)."""
+        the step takes :meth:`act` and :meth:`evaluate_sense`: a batch of parallel builds, the
+        lab disturbance (drawn between the action map and the period)."""
         rig = self.rig
-        if (self.N >= dynamics.PARALLEL_MIN_WORLDS or self.table is None or self.weather.disturbance is not None
+        if (self.N >= dynamics.PARALLEL_MIN_WORLDS or self.weather.disturbance is not None
                 or rig._fast_period is None or rig._onboard_att):
             return None, None
         n, m = self.N, rig._meas
         measure = (rig._all, rig._mnoise, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig.board_yaw,
                    rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi, m.psi)
-        evaluation = (self.table, self._no_table, self.lookahead, self.ref, self.ref_la, self._crashed_view,
-                      self.nonfinite, self.consts, self.ev, self.base_u, self.obs)
+        # the reference's source (the other two sources' arrays: unread placeholders)
+        win, tr = self.ref_window, self.traj
+        no_win = (np.zeros((n, 1, 9)), np.zeros(n, dtype=np.int64), 0)
+        no_random = (np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros(3))
+        source = ((K.REF_TABLE, *no_win, *no_random) if self.table is not None else
+                  (K.REF_WINDOW, win.rows, win.base, win.last, *no_random) if win is not None else
+                  (K.REF_RANDOM, *no_win, tr.amp, tr.omega, tr.phase, tr.center))
+        table = self.table if self.table is not None else self._no_table
+        evaluation = (table, self._no_table, *source, self.dt, self.lookahead, self.ref, self.ref_la,
+                      self._crashed_view, self.nonfinite, self.consts, self.ev, self.base_u, self.obs)
         no_det, yaw0, no_rot = np.zeros(0), np.zeros(1), np.zeros((0, 3, 3))
         if self.action_type in (MOTOR, THRUST_TORQUE) or (self.action_type == RESIDUAL and not self.is_quad):
             mixer = self.mixer if (self.is_quad and self.action_type == THRUST_TORQUE) else np.zeros((0, 0))
@@ -342,6 +352,9 @@ class FlightTaskCore:
             self.evaluate_sense()
             return
         code = self._run_plan(plan, a)
+        if code == K.STEP_REFILL:  # the window's rows of the coming step first (the same rows, computed earlier)
+            self.ref_window.refill(self.step_count + 1)
+            code = self._run_plan(plan, a)
         if code != K.STEP_OK:
             self._step_error(code, a)
         if self.weather.gusts:  # the wind of the next period (nothing in this step's evaluation reads it)
@@ -584,12 +597,10 @@ class FlightTaskCore:
             K.lookup_reference(self.table, self.step_count, self.lookahead, self.ref, self.ref_la)
         elif self.ref_window is not None:
             self.ref_window.lookup(self.step_count, self.ref, self.ref_la)
-        else:
-            t = self.step_count * self.dt
-            p, v, a = self.traj(t)
-            self.ref[:, 0:3], self.ref[:, 3:6], self.ref[:, 6:9] = p, v, a
-            for j, la in enumerate(self.lookahead):
-                self.ref_la[:, j] = self.traj(t + la * self.dt)[0]
+        else:  # the random trajectory, compiled (RandomTrajectory.__call__'s floats)
+            tr = self.traj
+            random_reference(tr.amp, tr.omega, tr.phase, tr.center, self.step_count, self.dt, self.lookahead,
+                             self.ref, self.ref_la)
         self._ref_stale = False
 
     def _crashed(self) -> np.ndarray:
