@@ -434,3 +434,35 @@ def step_baseline(a, scale, offset, base, action, prepared, step, u,
     evaluate_observe(no_table, la_steps, ref, ref_la, x, crashed, nonfinite, action, consts, step, ev,
                      m_pos, vel, m_rot, gyro, m_psi, base_u, obs)
     return STEP_OK
+
+
+# =============================================================================== the vector env's step outputs
+INFO_FLOAT_COLS = (EV_TRACK, EV_EFFORT, EV_TILT, EV_POS_ERR)  # the vector env's float infos, in its key order
+INFO_BOOL_COLS = (EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE)
+
+
+@_jit
+def step_results(ev, reset_mask, rewards, terminated, truncated):
+    """The vector env's rewards and flags from ``ev``; 0 / False in the worlds of ``reset_mask``
+    (reset this step: their action was ignored)."""
+    for w in range(ev.shape[0]):
+        r = reset_mask[w]
+        rewards[w] = 0.0 if r else ev[w, EV_REWARD]
+        terminated[w] = (not r) and ev[w, EV_TERM] > 0.0
+        truncated[w] = (not r) and ev[w, EV_TRUNC] > 0.0
+
+
+@_jit
+def info_rows(ev, mask, t, tmask, floats, bools):
+    """The vector env's masked info arrays in one pass: ``floats`` (5, N) = the ``INFO_FLOAT_COLS``
+    terms where ``mask`` (else 0), then ``t`` where ``tmask`` (else 0); ``bools`` (4, N) = the
+    ``INFO_BOOL_COLS`` flags where ``mask``. Returns whether ``mask`` has a world."""
+    any_world = False
+    for w in range(ev.shape[0]):
+        m = mask[w]
+        any_world = any_world or m
+        for k in range(4):
+            floats[k, w] = ev[w, INFO_FLOAT_COLS[k]] if m else 0.0
+            bools[k, w] = m and ev[w, INFO_BOOL_COLS[k]] > 0.0
+        floats[4, w] = t[w] if tmask[w] else 0.0
+    return any_world

@@ -61,6 +61,9 @@ _STEP_FLOAT_KEYS = (("reward_tracking", K.EV_TRACK), ("reward_effort", K.EV_EFFO
                     ("position_error", K.EV_POS_ERR))
 _STEP_BOOL_KEYS = (("crashed", K.EV_CRASH), ("out_of_arena", K.EV_ARENA), ("flipped", K.EV_FLIP),
                    ("nonfinite", K.EV_NONFINITE))
+# the compiled info pass writes the columns in these keys' order
+assert tuple(c for _, c in _STEP_FLOAT_KEYS) == K.INFO_FLOAT_COLS
+assert tuple(c for _, c in _STEP_BOOL_KEYS) == K.INFO_BOOL_COLS
 
 
 _AUTORESET = Arg("autoreset_mode", "choice", choices=tuple(AutoresetMode) + tuple(m.value for m in AutoresetMode))
@@ -199,7 +202,9 @@ class SplitFlyerVectorEnv(VectorEnv):
     def step(self, actions):
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=np.float64)
+        a = actions  # float32 / float64 as given (the action map reads either exactly)
+        if type(a) is not np.ndarray or a.dtype.char not in "fd":
+            a = np.asarray(actions, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ValueError(f"actions must have shape {self._act_shape}, got {a.shape}")
         core = self._core
@@ -212,22 +217,15 @@ class SplitFlyerVectorEnv(VectorEnv):
                 idx = np.flatnonzero(reset_mask)
                 core.reset_worlds(idx, [self.world_rng(int(i)) for i in idx])
             core.evaluate_sense()
-            ev = core.ev.copy()
-            rewards = ev[:, K.EV_REWARD].copy()
-            terminated = ev[:, K.EV_TERM] > 0.0
-            truncated = ev[:, K.EV_TRUNC] > 0.0
-            rewards[reset_mask] = 0.0
-            terminated[reset_mask] = False
-            truncated[reset_mask] = False
+            ev = core.ev  # (nothing writes it before the infos are built)
+            rewards, terminated, truncated = self._results(ev, reset_mask)
             self._prev_done = terminated | truncated
         elif self.autoreset_mode == AutoresetMode.DISABLED:
             # the user resets ended worlds with reset(options={"reset_mask": ...})
             core.evaluate_sense()
-            ev = core.ev.copy()
-            rewards = ev[:, K.EV_REWARD].copy()
-            terminated = ev[:, K.EV_TERM] > 0.0
-            truncated = ev[:, K.EV_TRUNC] > 0.0
+            ev = core.ev
             reset_mask = np.zeros(self.num_envs, dtype=bool)
+            rewards, terminated, truncated = self._results(ev, reset_mask)
         else:  # SAME_STEP: evaluate, reset the ended worlds, then take the sensor sample
             core.evaluate()
             ev = core.ev.copy()
@@ -252,22 +250,32 @@ class SplitFlyerVectorEnv(VectorEnv):
             infos["_final_info"] = reset_mask.copy()
         return core.obs.copy(), rewards, terminated, truncated, infos
 
+    def _results(self, ev: np.ndarray, reset_mask: np.ndarray):
+        """(rewards, terminated, truncated) of a step from ``ev``, 0 / False for ``reset_mask``."""
+        n = self.num_envs
+        rewards, terminated, truncated = np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        K.step_results(ev, reset_mask, rewards, terminated, truncated)
+        return rewards, terminated, truncated
+
     def _step_infos(self, ev: np.ndarray, mask: np.ndarray, time=None, time_mask=None) -> dict[str, Any]:
         """Masked info arrays as ``SyncVectorEnv`` builds them from the single envs' infos (a key
-        is present when at least one world has it)."""
-        infos: dict[str, Any] = {}
-        any_step = bool(mask.any())
-        if any_step:
-            for key, col in _STEP_FLOAT_KEYS:
-                infos[key] = np.where(mask, ev[:, col], 0.0)
-                infos["_" + key] = mask.copy()
+        is present when at least one world has it), built in one compiled pass (each value a row
+        of one new block per step)."""
+        n = self.num_envs
         t = self._core.step_count * self._core.dt if time is None else time
-        tm = np.ones(self.num_envs, dtype=bool) if time_mask is None else time_mask
-        infos["time"] = np.where(tm, t, 0.0)
+        tm = np.ones(n, dtype=bool) if time_mask is None else time_mask
+        floats, bools = np.empty((5, n)), np.empty((4, n), dtype=bool)
+        any_step = K.info_rows(ev, mask, t, tm, floats, bools)
+        infos: dict[str, Any] = {}
+        if any_step:
+            for k, (key, _) in enumerate(_STEP_FLOAT_KEYS):
+                infos[key] = floats[k]
+                infos["_" + key] = mask.copy()
+        infos["time"] = floats[4]
         infos["_time"] = tm.copy()
         if any_step:
-            for key, col in _STEP_BOOL_KEYS:
-                infos[key] = mask & (ev[:, col] > 0.0)
+            for k, (key, _) in enumerate(_STEP_BOOL_KEYS):
+                infos[key] = bools[k]
                 infos["_" + key] = mask.copy()
         return infos
 
