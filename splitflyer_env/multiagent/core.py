@@ -509,6 +509,7 @@ class MultiAgentTaskCore:
                                    MODULE_HALF_HEIGHT])
         self._all_robots = np.arange(R, dtype=np.int64)
         self._due = np.zeros(R, dtype=bool)  # split_due's robots
+        self._ref_fresh = False  # self.ref is this step's (set by evaluate, cleared by act and reset_worlds)
         self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
         self._no_ref = np.zeros((0, N_MODULES, 9))  # observe_step: compute the references
         self._la_ref = np.zeros((R, 9))  # observe_step's look-ahead scratch
@@ -605,6 +606,7 @@ class MultiAgentTaskCore:
         worlds = np.asarray(worlds, dtype=np.int64).reshape(-1)
         if worlds.size == 0:
             return
+        self._ref_fresh = False
         # the module task's rule; PettingZoo's own API test resets with an unknown option: warn, ignore it
         options = parse_reset_options(options, RESET_OPTIONS, unknown="warn")
         cfg = self.cfg
@@ -758,6 +760,7 @@ class MultiAgentTaskCore:
         cfg = self.cfg
         wl = self.world
         done = self.done
+        self._ref_fresh = False
         actions = np.ascontiguousarray(actions, dtype=np.float64)
         if self.residual_acceleration:
             # the baseline's ground tick on the last sense's views (before this period's split, as the
@@ -858,6 +861,7 @@ class MultiAgentTaskCore:
         self.reward = self._terms[..., T_REWARD]
         self.terminated = terminated
         self.truncated = truncated
+        self._ref_fresh = True  # self.ref holds this step's references (until the next act or reset)
         # a module that ended after the split leaves the simulation (its partner flies on)
         if n_gone:
             r, k = np.nonzero(self._gone)
@@ -910,11 +914,17 @@ class MultiAgentTaskCore:
             robots = self.robots_of(worlds)
             meas = wl.measure(robots)
         docked = wl.docked.view(np.uint8)
-        ref_src = self._no_ref
+        # right after evaluate, self.ref holds every agent's reference of this step (the same call on
+        # the same inputs): the observation copies it
+        fresh = worlds is None and self._ref_fresh
+        ref_src = self.ref if fresh else self._no_ref
         if self.baseline:
-            # the references of the observed robots (the others' are those of their last sense: same step)
-            KN.references_rows(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover,
-                               self.goal, self.module_dz, self.quad_tab, self.mod_tab, self.cs, self._ref_now)
+            if fresh:
+                self._ref_now[...] = self.ref
+            else:  # the observed robots' (the others' are those of their last sense: same step)
+                KN.references_rows(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t,
+                                   self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, self.cs,
+                                   self._ref_now)
             ref_src = self._ref_now
             if self.residual_acceleration:
                 self._hold(meas)  # the next act ticks the baseline on it, once the residual is known
