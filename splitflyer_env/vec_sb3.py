@@ -106,21 +106,19 @@ class SplitFlyerSB3VecEnv(VecEnv):
         self._ep_ret += rewards
         self._ep_len += 1
         cols = [info.get(k) for k in _INFO_KEYS]  # absent when every world ended this step
-        infos: list[dict[str, Any]] = []
+        # each column to Python values once (tolist: the values .item() gives, one call per key)
+        infos: list[dict[str, Any]] = ([None] * self.num_envs if cols[0] is None else
+                                       [dict(zip(_INFO_KEYS, row)) for row in zip(*(c.tolist() for c in cols))])
         final = info.get("final_info")
-        for i in range(self.num_envs):
-            if dones[i]:
-                d = {k: final[k][i].item() for k in _INFO_KEYS}
-                d["terminal_observation"] = info["final_obs"][i]
-                d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                d["episode"] = {"r": float(self._ep_ret[i]), "l": int(self._ep_len[i]),
-                                "t": round(time.time() - self._t0, 6)}
-                self._ep_ret[i] = 0.0
-                self._ep_len[i] = 0
-            else:
-                d = {k: c[i].item() for k, c in zip(_INFO_KEYS, cols)}
-            infos.append(d)
-        for i in np.flatnonzero(dones):
+        for i in np.flatnonzero(dones).tolist():
+            d = {k: final[k][i].item() for k in _INFO_KEYS}
+            d["terminal_observation"] = info["final_obs"][i]
+            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            d["episode"] = {"r": float(self._ep_ret[i]), "l": int(self._ep_len[i]),
+                            "t": round(time.time() - self._t0, 6)}
+            self._ep_ret[i] = 0.0
+            self._ep_len[i] = 0
+            infos[i] = d
             self.reset_infos[i] = {"time": 0.0}
         return obs, rewards.astype(np.float32), dones, infos
 

@@ -226,14 +226,13 @@ class SplitFlyerVectorEnv(VectorEnv):
             ev = core.ev
             reset_mask = np.zeros(self.num_envs, dtype=bool)
             rewards, terminated, truncated = self._results(ev, reset_mask)
-        else:  # SAME_STEP: evaluate, reset the ended worlds, then take the sensor sample
-            core.evaluate()
-            ev = core.ev.copy()
-            rewards = ev[:, K.EV_REWARD].copy()
-            terminated = ev[:, K.EV_TERM] > 0.0
-            truncated = ev[:, K.EV_TRUNC] > 0.0
+        else:  # SAME_STEP: evaluate and take the sensor sample, then reset the ended worlds
+            # (one pass: no world resets between the two; the sample is the final observation of
+            # ended worlds, and nothing after writes the evaluation rows)
+            core.evaluate_sense()
+            ev = core.ev
+            rewards, terminated, truncated = self._results(ev, np.zeros(self.num_envs, dtype=bool))
             reset_mask = terminated | truncated
-            core.sense()  # the sensor sample of this tick: the final observation of ended worlds
             if reset_mask.any():
                 idx = np.flatnonzero(reset_mask)
                 final = (core.obs[idx].copy(), core.step_count * core.dt)
