@@ -43,6 +43,23 @@ _FLOAT_SLOTS = [i for _, i in TERM_FLOATS]  # the term-row slots of the infos' t
 _FLAG_SLOTS = [i for _, i in TERM_FLAGS]
 
 
+def _all_agents(x: np.ndarray) -> np.ndarray:
+    """(W,) every agent's flag of ``x`` (W, A) set: column by column (``x.all(axis=1)`` over a
+    short axis is ten times slower)."""
+    out = x[:, 0].copy()
+    for j in range(1, x.shape[1]):
+        out &= x[:, j]
+    return out
+
+
+def _any_agent(x: np.ndarray) -> np.ndarray:
+    """(W,) any agent's flag of ``x`` (W, A) set (as :func:`_all_agents`)."""
+    out = x[:, 0].copy()
+    for j in range(1, x.shape[1]):
+        out |= x[:, j]
+    return out
+
+
 class SplitFlyerMultiAgentVectorEnv:
     """W arenas of the multi-agent SplitFlyer env stepped together (see the module docstring)."""
 
@@ -104,20 +121,21 @@ class SplitFlyerMultiAgentVectorEnv:
         trunc = self._view(core.truncated).copy()
         done = self._view(core.done)
         if self.reset_when == "any_done":
-            ended = (term | trunc).any(axis=1)
+            ended = _any_agent(term | trunc)
             cut = ended[:, None] & ~done & ~term & ~trunc
             trunc |= cut
             core.done.reshape(self.num_envs, self.num_agents)[cut] = True
             core.truncated.reshape(self.num_envs, self.num_agents)[cut] = True
             finished = ended
         else:
-            finished = done.all(axis=1)
+            finished = _all_agents(done)
         core.sense()
         rew = self._view(core.reward).astype(np.float32)
         # the terms and flags of the term rows (core.terms), one (W, A) array each, in two passes
-        tm = self._view(core.term_rows)
-        floats = np.ascontiguousarray(np.moveaxis(tm[..., _FLOAT_SLOTS], -1, 0))
-        flags = np.ascontiguousarray(np.moveaxis(tm[..., _FLAG_SLOTS] > 0.0, -1, 0))
+        tm = core.term_rows.reshape(-1, core.term_rows.shape[-1]).T
+        shape = (-1, self.num_envs, self.num_agents)
+        floats = tm[_FLOAT_SLOTS].reshape(shape)
+        flags = (tm[_FLAG_SLOTS] > 0.0).reshape(shape)
         infos: dict[str, Any] = dict(zip(_INFO_KEYS, floats))
         infos.update(zip(_FLAG_KEYS, flags))
         infos["mode"] = self._modes()
