@@ -448,6 +448,29 @@ def split_due(step_count, K, dt, docked, split_at, a, done, req, due):
 
 
 @_jit
+def residual_accel(a, done, scale, accel):
+    """residual_acceleration: ``accel`` (R, 2, 3) := the clipped action channels 0-2 x ``scale``
+    (m/s^2), 0 for ``done`` agents (a NaN stays NaN, as ``np.clip``: the baseline's tick then refuses it)."""
+    for r in range(a.shape[0]):
+        for k in range(2):
+            for i in range(3):
+                x = a[r, k, i]
+                v = x if x != x else min(max(x, -1.0), 1.0)
+                accel[r, k, i] = (0.0 if done[r, k] else v) * scale
+
+
+@_jit
+def add_accel(ref, accel, out):
+    """``out`` (R, 2, 9) := the references ``ref`` with ``accel`` added to their accelerations (6-8)."""
+    for r in range(ref.shape[0]):
+        for k in range(2):
+            for i in range(6):
+                out[r, k, i] = ref[r, k, i]
+            for i in range(3):
+                out[r, k, 6 + i] = ref[r, k, 6 + i] + accel[r, k, i]
+
+
+@_jit
 def all_finite(a):
     """True if every entry of the C-contiguous array ``a`` is finite."""
     for v in a.reshape(-1):
@@ -558,5 +581,5 @@ references_rows = _builds(_references_rows_impl, "references_rows", 0)
 observe_step = _builds(_observe_step_impl, "observe_step", 0)
 
 __all__ = ["references", "map_actions", "evaluate_step", "references_rows", "observe_step",
-           "split_due", "all_finite", "baseline_inputs", "baseline_command", "set_residuals", "hold_views", "C_SIZE",
+           "split_due", "residual_accel", "add_accel", "all_finite", "baseline_inputs", "baseline_command", "set_residuals", "hold_views", "C_SIZE",
            "T_SIZE"]

@@ -765,14 +765,11 @@ class MultiAgentTaskCore:
         if self.residual_acceleration:
             # the baseline's ground tick on the last sense's views (before this period's split, as the
             # residual type's tick in sense), its reference acceleration a_d plus the agent's residual
-            a = np.clip(actions[:, :, :3], -1.0, 1.0)
-            np.multiply(np.where(~done[:, :, None], a, 0.0), self.accel_scale, out=self._accel)
+            KN.residual_accel(actions, done, self.accel_scale, self._accel)
             if cfg.safety is not None:  # the arena's barrier (and the tube) on what the residual adds (task.safety)
                 apply_safety(cfg.safety, self._accel, self._held.position, self._held.velocity, self._ref_now, cfg.arena)
-            r = self._ref_cmd
-            r[:] = self._ref_now
-            r[:, :, 6:9] += self._accel
-            self._run_baseline(self._held, r)
+            KN.add_accel(self._ref_now, self._accel, self._ref_cmd)
+            self._run_baseline(self._held, self._ref_cmd)
         # the split schedule / requests happen at the start of the period (before the action map,
         # which depends on the mode); one compiled pass finds the robots due
         if KN.split_due(self.step_count, self.K, self.dt, wl.docked.view(np.uint8), self.split_at, actions, done,
