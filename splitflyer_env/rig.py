@@ -214,6 +214,16 @@ class FlightRig:
         """The per-world stream states the kernels draw from, or None (draw the blocks here)."""
         return self.rng.streams() if self._per_world else None
 
+    def _streams_of(self, idx):
+        """The stream states from which the worlds ``idx`` being reset draw their rows (the
+        per-world streams announced for exactly these worlds), or None (draw the blocks here)."""
+        if not self._per_world:
+            return None
+        rows = self.rng._rows
+        if rows.shape != np.shape(idx) or not np.array_equal(rows, idx):
+            return None
+        return self.rng.state
+
     # ----------------------------------------------------------------- setup
     def set_sensor_params(self, sensors: SensorParams, worlds=None) -> None:
         """Give the selected worlds other sensor noise / latency / range (domain randomisation).
@@ -297,6 +307,16 @@ class FlightRig:
         """
         self.sim.reset(worlds, **state)
         idx = self.sim._index(worlds)
+        streams = self._streams_of(idx)
+        if streams is not None and not self._onboard_att and not self.board_yaw.any():
+            # one compiled pass (the same floats as below; the yaw's arctan2 stays numpy's)
+            rows = np.ascontiguousarray(idx, dtype=np.int64)
+            k = rows.shape[0]
+            rot = np.empty((k, 3, 3))  # (the yaw's two entries, strided as yaw_from_rotation reads them)
+            sensor_models.reset_boards(rows, self.sim.state, self._sp, streams, np.empty((k, self.n_imu, 3)),
+                                       self._bias, self._gyro, self._fresh, self._vel, rot)
+            self._psi[idx] = yaw_from_rotation(rot)[:, None] + self.board_yaw[None, :]  # board yaw 0 adds nothing
+            return
         std = self._sp[idx, sensor_models.SP_BIAS_STD]
         self._bias[idx] = std[:, None, None] * self.rng.standard_normal((len(idx), self.n_imu, 3))
         yaw = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))

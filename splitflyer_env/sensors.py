@@ -298,6 +298,33 @@ def _mocap_world(j, w, x, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, boa
 
 
 @_jit
+def reset_boards(worlds, x, sp, streams, noise, bias, gyro, fresh, vel, rot):
+    """The rig's sensor reset of ``worlds`` (k,) in one pass: new gyro biases ``bias_std * n``
+    (n: row j of ``noise`` (k, n_imu, 3), drawn from world ``worlds[j]``'s stream ``streams``
+    first, :func:`~splitflyer_env.task._rng.fill_row`), the delay line marked ``fresh``, the
+    velocity filter at 0, the first gyro sample ``clip(Omega + bias, +-range)``; ``rot`` (k, 3, 3)
+    receives R[1, 0] and R[0, 0] of each body's rotation (for its yaw; the expressions of
+    :func:`~splitflyer_env.sim.quat_to_rot`), its other entries are not written."""
+    flat = noise.reshape(noise.size)
+    m = noise.size // max(worlds.shape[0], 1)
+    for j in range(worlds.shape[0]):
+        w = worlds[j]
+        fill_row(streams, w, flat, j * m, m)
+        std = sp[w, SP_BIAS_STD]
+        lim = sp[w, SP_GYRO_RANGE]
+        for b in range(bias.shape[1]):
+            for a in range(3):
+                bias[w, b, a] = std * noise[j, b, a]
+                gyro[w, b, a] = min(max(x[w, 10 + a] + bias[w, b, a], -lim), lim)
+        fresh[w] = 1
+        for i in range(3):
+            vel[w, i] = 0.0
+        qw, qx, qy, qz = x[w, 6], x[w, 7], x[w, 8], x[w, 9]
+        rot[j, 1, 0] = 2 * (qx * qy + qw * qz)
+        rot[j, 0, 0] = 1 - 2 * (qy * qy + qz * qz)
+
+
+@_jit
 def gyro_tick(w, xw, noise, sp, bias, gyro, psi):
     """One on-board tick of world ``w``: sample every board's gyro, propagate its psi by its yaw rate.
 

@@ -103,6 +103,20 @@ def prepare_action_1(a, scale, offset, base, a_out, u_out, step):
 
 
 @_jit
+def quat_from_euler_rows(rpy, out):
+    """:func:`~splitflyer_env.sim.quat_from_euler` of the rows (roll, pitch, yaw) of ``rpy`` (k, 3)
+    into ``out`` (k, 4): the same expressions, compiled (the C library's sin / cos, as numpy's)."""
+    for j in range(rpy.shape[0]):
+        cr, sr = math.cos(rpy[j, 0] / 2), math.sin(rpy[j, 0] / 2)
+        cp, sp = math.cos(rpy[j, 1] / 2), math.sin(rpy[j, 1] / 2)
+        cy, sy = math.cos(rpy[j, 2] / 2), math.sin(rpy[j, 2] / 2)
+        out[j, 0] = cr * cp * cy + sr * sp * sy
+        out[j, 1] = sr * cp * cy - cr * sp * sy
+        out[j, 2] = cr * sp * cy + sr * cp * sy
+        out[j, 3] = cr * cp * sy - sr * sp * cy
+
+
+@_jit
 def mix(u, mixer, out):
     """Quadcopter: (T, tau_x, tau_y, tau_z) rows of ``u`` -> motor thrusts ``out = u @ mixer.T``."""
     for w in range(u.shape[0]):

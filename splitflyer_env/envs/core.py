@@ -34,7 +34,7 @@ from ..controllers.stack import ModuleFlightSoftware, _default_map
 from ..params import BicopterParams, QuadParams
 from ..rig import FlightRig, Measurement
 from ..sensors import SensorParams
-from ..sim import NonFiniteStateError, quat_from_euler
+from ..sim import NonFiniteStateError
 from ..task import episode
 from ..task._rng import PerWorldNormal
 from ..task.observation import ObsLayout
@@ -463,7 +463,8 @@ class FlightTaskCore:
             # the platform holds the robot upright on the floor at its spin
             feet_z = -float(np.min(self.sim.feet[:, 2]))
             pos[:, 2] = feet_z
-        quat = quat_from_euler(rpy[:, 0], rpy[:, 1], rpy[:, 2])
+        quat = np.empty((k, 4))
+        K.quat_from_euler_rows(rpy, quat)
         hover_f = self.params.hover_thrust_per_motor
         thrusts = np.zeros((k, self.n_rotors)) if on_platform else np.full((k, self.n_rotors), hover_f)
         for j, w in enumerate(idx):
