@@ -25,11 +25,14 @@ RENDER_MODES = ["human", "rgb_array"]
 # the ev columns as plain module constants (one global look-up each in the per-step info)
 _TRACK, _EFFORT, _TILT, _POS_ERR, _TIME = K.EV_TRACK, K.EV_EFFORT, K.EV_TILT, K.EV_POS_ERR, K.EV_TIME
 _CRASH, _ARENA, _FLIP, _NONFINITE = K.EV_CRASH, K.EV_ARENA, K.EV_FLIP, K.EV_NONFINITE
-_REWARD, _TERM, _TRUNC = K.EV_REWARD, K.EV_TERM, K.EV_TRUNC
+# SplitFlyerEnv.step unpacks an ev row in this order
+assert (K.EV_REWARD, K.EV_TRACK, K.EV_EFFORT, K.EV_TILT, K.EV_POS_ERR, K.EV_CRASH, K.EV_ARENA, K.EV_FLIP,
+        K.EV_NONFINITE, K.EV_TERM, K.EV_TRUNC, K.EV_TIME) == (0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 12)
 
 
 def step_info(ev: list) -> dict[str, Any]:
-    """The per-step ``info`` of one world from its row of ``core.ev`` (a list)."""
+    """The per-step ``info`` of one world from its row of ``core.ev`` (a list); the single env's
+    step builds the same dict inline from the unpacked row."""
     return {
         "reward_tracking": ev[_TRACK],
         "reward_effort": ev[_EFFORT],
@@ -159,11 +162,15 @@ class SplitFlyerEnv(gym.Env):
         if a.shape != self._act_shape:
             raise ValueError(f"action must have shape {self._act_shape}, got {a.shape}")
         self._core.act_evaluate_sense(a)
-        ev = self._ev0.tolist()
-        info = step_info(ev)
+        # world 0's ev row unpacked in its column order (checked at import), the info built from it
+        (reward, track, effort, tilt, pos_err, crash, arena, flip, nonfinite, _, term, trunc, t,
+         *_) = self._ev0.tolist()
+        info = {"reward_tracking": track, "reward_effort": effort, "reward_tilt": tilt, "position_error": pos_err,
+                "time": t, "crashed": crash > 0.0, "out_of_arena": arena > 0.0, "flipped": flip > 0.0,
+                "nonfinite": nonfinite > 0.0}
         if self.render_mode == "human":
             self.render()
-        return self._obs0.copy(), ev[_REWARD], ev[_TERM] > 0.0, ev[_TRUNC] > 0.0, info
+        return self._obs0.copy(), reward, term > 0.0, trunc > 0.0, info
 
     def render(self):
         return render_frame(self, WorldRenderer)

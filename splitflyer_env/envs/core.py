@@ -58,6 +58,7 @@ from .config import (
     check_start_pose,
 )
 
+_STEP_OK = K.STEP_OK
 MOTOR, THRUST_TORQUE, RESIDUAL = "motor", "thrust_torque", "residual"
 RESIDUAL_ACCELERATION = "residual_acceleration"
 
@@ -352,11 +353,12 @@ class FlightTaskCore:
             self.evaluate_sense()
             return
         code = self._run_plan(plan, a)
-        if code == K.STEP_REFILL:  # the window's rows of the coming step first (the same rows, computed earlier)
-            self.ref_window.refill(self.step_count + 1)
-            code = self._run_plan(plan, a)
-        if code != K.STEP_OK:
-            self._step_error(code, a)
+        if code != _STEP_OK:
+            if code == K.STEP_REFILL:  # the window's rows of the coming step first (the same rows, computed earlier)
+                self.ref_window.refill(self.step_count + 1)
+                code = self._run_plan(plan, a)
+            if code != _STEP_OK:
+                self._step_error(code, a)
         if self.weather.gusts:  # the wind of the next period (nothing in this step's evaluation reads it)
             self.rig.set_wind(self.weather.step_gusts())
         self._ref_stale = False
