@@ -156,6 +156,7 @@ class FlightRig:
         self.board_yaw = np.array(board_yaw, dtype=float).reshape(-1)
         if self.board_yaw.shape != (self.n_imu,) or not np.all(np.isfinite(self.board_yaw)):
             raise ValueError(f"board_yaw must be {self.n_imu} finite angles, got {board_yaw!r}")
+        self._board_yawed = bool(self.board_yaw.any())  # some board's psi must be wrapped at a reset
         self._ucmd = np.zeros((n, self.sim.num_rotors))
         self._u3 = np.zeros((n, 3))
         # on-board attitude estimation (allocated either way: the compiled period takes them)
@@ -308,14 +309,16 @@ class FlightRig:
         self.sim.reset(worlds, **state)
         idx = self.sim._index(worlds)
         streams = self._streams_of(idx)
-        if streams is not None and not self._onboard_att and not self.board_yaw.any():
+        if streams is not None and not self._onboard_att:
             # one compiled pass (the same floats as below; the yaw's arctan2 stays numpy's)
             rows = np.ascontiguousarray(idx, dtype=np.int64)
             k = rows.shape[0]
             rot = np.empty((k, 3, 3))  # (the yaw's two entries, strided as yaw_from_rotation reads them)
             sensor_models.reset_boards(rows, self.sim.state, self._sp, streams, np.empty((k, self.n_imu, 3)),
                                        self._bias, self._gyro, self._fresh, self._vel, rot)
-            self._psi[idx] = yaw_from_rotation(rot)[:, None] + self.board_yaw[None, :]  # board yaw 0 adds nothing
+            psi = yaw_from_rotation(rot)[:, None] + self.board_yaw[None, :]  # board yaw 0 adds exactly nothing
+            self._psi[idx] = np.where(self.board_yaw == 0.0, psi, np.angle(np.exp(1j * psi))) if self._board_yawed \
+                else psi
             return
         std = self._sp[idx, sensor_models.SP_BIAS_STD]
         self._bias[idx] = std[:, None, None] * self.rng.standard_normal((len(idx), self.n_imu, 3))
