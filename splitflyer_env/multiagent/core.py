@@ -348,7 +348,7 @@ class MultiAgentTaskCore:
                         # per-step scratch of the compiled calls (written whole before each read) and the
                         # argument tuples of the boards' compiled period (views of the softwares' state)
                         "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
-                        "_no_ref", "_no_body", "_la_ref", "_la_pos")
+                        "_no_ref", "_no_body", "_la_ref", "_la_pos", "_docked_u8", "_evaluate_step", "_observe_step")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -508,6 +508,10 @@ class MultiAgentTaskCore:
         self._geometry = np.array([2 * (p.cw.arm_length + p.cw.prop_radius), MODULE_HALF_HEIGHT + 0.5 * p.module_offset,
                                    MODULE_HALF_HEIGHT])
         self._all_robots = np.arange(R, dtype=np.int64)
+        self._docked_u8 = self.world.docked.view(np.uint8)  # the world's docked flags as the kernels read them
+        # this batch size's builds of the per-step kernels (serial below PARALLEL_MIN_WORLDS robots)
+        self._evaluate_step = KN.evaluate_step.for_size(R)
+        self._observe_step = KN.observe_step.for_size(R)
         self._due = np.zeros(R, dtype=bool)  # split_due's robots
         self._ref_fresh = False  # self.ref is this step's (set by evaluate, cleared by act and reset_worlds)
         self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
@@ -772,13 +776,13 @@ class MultiAgentTaskCore:
             self._run_baseline(self._held, self._ref_cmd)
         # the split schedule / requests happen at the start of the period (before the action map,
         # which depends on the mode); one compiled pass finds the robots due
-        if KN.split_due(self.step_count, self.K, self.dt, wl.docked.view(np.uint8), self.split_at, actions, done,
+        if KN.split_due(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, actions, done,
                         self.req_channel, self._due):
             self._split(np.flatnonzero(self._due))
         if cfg.split == "ground":
             self._place_on_platforms()
-        KN.map_actions(actions, done, wl.docked.view(np.uint8), self.cs, self.mixer, self.action, self._motors,
-                       self._thrust, self._tau)
+        KN.map_actions(actions, done, self._docked_u8, self.cs, self.mixer, self.action, self._motors, self._thrust,
+                       self._tau)
         accel = self.weather.step_disturbance()
         if accel is not None:  # held over the control period, as in the paper scenarios
             wl.set_external_acceleration(accel)
@@ -797,7 +801,7 @@ class MultiAgentTaskCore:
         # a released module still on the quadcopter law flies half the collective of its mixer
         # rows: twice the residual adds residual_scale T_h a0 to its own collective (set_residuals)
         (f0, i0, _, _), (f1, i1, _, _) = (sw.firmware for sw in self.software)
-        KN.set_residuals(self.world.docked.view(np.uint8), self.done, self._thrust, self._tau, f0, i0, f1, i1, BICOPTER,
+        KN.set_residuals(self._docked_u8, self.done, self._thrust, self._tau, f0, i0, f1, i1, BICOPTER,
                          FW.F_RES, FW.I_MODE, self._enable)
         # each module's flight software runs compiled inside the control period with the agent's
         # residual held: docked, on the quadcopter's board of its slot; split, on its own module body
@@ -849,8 +853,8 @@ class MultiAgentTaskCore:
         terminated = np.empty((R, N_MODULES), dtype=bool)
         truncated = np.empty((R, N_MODULES), dtype=bool)
         # references, collisions, terms, the re-docking bonus, the flags and the done latch in one compiled pass
-        n_gone = KN.evaluate_step(
-            self.step_count, self.K, wl.docked.view(np.uint8), wl.module_alive, self.split_at, self.split_done_t,
+        n_gone = self._evaluate_step(
+            self.step_count, self.K, self._docked_u8, wl.module_alive, self.split_at, self.split_done_t,
             self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, wl.quad.sim.state, wl.modules.sim.state,
             self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, self._geometry, self.done,
             self._docked_now, self.dock_done_t, DOCKING_BONUS, self.cs, self.tc, self.ref, self._terms, terminated,
@@ -910,7 +914,7 @@ class MultiAgentTaskCore:
         else:
             robots = self.robots_of(worlds)
             meas = wl.measure(robots)
-        docked = wl.docked.view(np.uint8)
+        docked = self._docked_u8
         # right after evaluate, self.ref holds every agent's reference of this step (the same call on
         # the same inputs): the observation copies it
         fresh = worlds is None and self._ref_fresh
@@ -929,7 +933,7 @@ class MultiAgentTaskCore:
                 self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
         # agents done before this step get no further observations (kept inert at 0); an agent
         # that ended in this step still sees its final observation
-        KN.observe_step(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover, self.goal,
+        self._observe_step(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover, self.goal,
                         self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position,
                         meas.velocity, meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd,
                         self.base_norm, self.done, self.terminated, self.truncated, ref_src, self.ref, self._obs64,
@@ -946,10 +950,9 @@ class MultiAgentTaskCore:
         """The built-in per-module baseline's ground-station tick (residual action types; with
         ``robots``: a tick of those robots only, e.g. just reset) on the references ``ref``
         (R, 2, 9), and its command (T, tau) (the observation's baseline entries)."""
-        wl = self.world
         rows = self._all_robots if robots is None else np.asarray(robots, dtype=np.int64)
         n = rows.shape[0]
-        docked = wl.docked.view(np.uint8)
+        docked = self._docked_u8
         # a re-docked robot holds the heading it docked at (its yaw is wherever the spins left it)
         dock_yaw = self.dock_yaw if self.redock else self._no_ref.reshape(-1)
         for k, sw in enumerate(self.software):
