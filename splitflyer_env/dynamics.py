@@ -541,14 +541,19 @@ def step_world(w, xw, uw, n_steps, wp, gp, feet, ext, plat, diag, status):
 
 # ----------------------------------------------------------------------------- structure of arrays
 # The same RK4 step as step_world, for BLOCK worlds at once: every quantity is a row of BLOCK lanes
-# in one flat scratch array, and every loop runs over the lanes with the rows at constant offsets, so
-# LLVM vectorises it across worlds (one underlying array and constant distances: no alias checks).
-# Every lane evaluates step_world's expressions in step_world's order (fastmath off), so a world
-# gets the same floats bit for bit whichever path steps it (tests/test_physics.py checks).
-# Worlds the block does not model (on the launch platform, inactive) and the optional rotor
-# effects (rotor inertia, speed-scaled drag, asymmetric lag) take step_world.
+# in one flat scratch array ``S`` (row r, lane j at S[r * BLOCK + j]). Every lane evaluates
+# step_world's expressions in step_world's order (fastmath off), so a world gets the same floats bit
+# for bit whichever path steps it (tests/test_physics_blocks.py). What lets LLVM vectorise it
+# across the lanes (checked on the generated code; each rule broke it when missing):
+# * the lane loops run to ``L``, a run-time argument equal to BLOCK (a constant trip count of 8 is
+#   unrolled first and then not vectorised);
+# * the rows of a lane loop are compile-time constants: per-rotor work goes through helpers inlined
+#   with a constant rotor index, work on a run-time number of state rows through flat loops over
+#   ``rows * BLOCK`` consecutive floats;
+# * no branch inside a lane loop guards a load (the optional effects' switches are the same for
+#   every lane, so LLVM takes them out of the loop).
 BLOCK = 8  # lanes: one AVX-512 register of float64 (two AVX2 ones)
-SOA_MIN_LANES = 6  # below, step_world per world is faster (/work/scratch/perf/kbench2.py: 8 lanes ~1.7x, 4 lanes ~0.8x)
+SOA_MIN_LANES = 3  # below, step_world per world is faster (an 8-lane block costs about 2.5 worlds one by one)
 NS_MAX = STATE_DIM + 4  # the quadcopter
 _R_X = 0  # state rows
 _R_T = _R_X + NS_MAX  # stage state
@@ -563,7 +568,8 @@ _R_EXT = _R_P + WP_ROTORS + 4 * 4  # wind, external force and torque
 _R_U = _R_EXT + EXT_SIZE  # the held motor commands
 _R_PX = _R_U + 4  # the optional effects' per-world constants, wp[wp_extra(n_rotors) + WPX_*]
 _R_WRS = _R_PX + WPX_SIZE  # rotor speeds of the stage state (rotor inertia, speed-scaled drag)
-_R_K = _R_WRS + 4  # body-frame total angular momentum K = I Omega + h_r at the step's start (rotor inertia)
+_R_HR = _R_WRS + 4  # sum_i -delta_i wr_i of those speeds (rotor inertia)
+_R_K = _R_HR + 1  # body-frame total angular momentum K = I Omega + h_r at the step's start (rotor inertia)
 _R_INV = _R_K + 3  # 1 / mass, 1 / tau, 1 / tau_up, 1 / tau_down: world_deriv's divisions, done once per call
 _R_NEW = _R_INV + 4  # the step's result before it is committed
 _R_ALIVE = _R_NEW + NS_MAX  # 1: stepping; 0: turned non-finite this call (frozen, as step_world's break)
@@ -572,251 +578,291 @@ _R_NEAR = _R_OK + 1  # 1: this step's result is within reach of the ground
 _R_QN = _R_NEAR + 1  # the norm of this step's quaternion
 SOA_ROWS = _R_QN + 1
 SOA_SIZE = SOA_ROWS * BLOCK
+_B = BLOCK
+
+
+@_jit_inline
+def _soa_rotor(S, i, L, ge, cheeseman, prop_r, ge_zmin, speed_drag):
+    """Rotor ``i``'s thrust, drag and reaction torque added to rows _R_WR (rotor_wrench's loop body)."""
+    pb = _R_P + WP_ROTORS + 4 * i
+    for j in range(L):
+        R20 = S[(_R_ROT + 6) * _B + j]
+        R21 = S[(_R_ROT + 7) * _B + j]
+        R22 = S[(_R_ROT + 8) * _B + j]
+        vbx = S[(_R_VB + 0) * _B + j]
+        vby = S[(_R_VB + 1) * _B + j]
+        vbz = S[(_R_VB + 2) * _B + j]
+        wx = S[(_R_T + 10) * _B + j]
+        wy = S[(_R_T + 11) * _B + j]
+        wz = S[(_R_T + 12) * _B + j]
+        c = S[(_R_P + WP_C) * _B + j]
+        dh = S[(_R_P + WP_DH) * _B + j]
+        dv = S[(_R_P + WP_DV) * _B + j]
+        lx = S[(pb + 0) * _B + j]
+        ly = S[(pb + 1) * _B + j]
+        lz = S[(pb + 2) * _B + j]
+        delta = S[(pb + 3) * _B + j]
+        f = S[(_R_T + STATE_DIM + i) * _B + j]
+        thrust = f
+        if ge > 0.0 and cheeseman:
+            hz = S[(_R_T + 2) * _B + j] + R20 * lx + R21 * ly + R22 * lz
+            if hz < ge_zmin:
+                hz = ge_zmin
+            ratio = prop_r / (4.0 * hz)
+            thrust = f / (1.0 - ratio * ratio)
+        elif ge > 0.0:
+            hz = S[(_R_T + 2) * _B + j] + R20 * lx + R21 * ly + R22 * lz
+            if hz < prop_r:
+                hz = prop_r
+            ratio = prop_r / (4.0 * hz)
+            thrust = f * (1.0 + ge * ratio * ratio)
+        vix = vbx + (wy * lz - wz * ly)
+        viy = vby + (wz * lx - wx * lz)
+        viz = vbz + (wx * ly - wy * lx)
+        if speed_drag:
+            # drag per rad/s of rotor speed, equal to (D_h, D_v) at the hover rotor speed
+            scale = S[(_R_WRS + i) * _B + j] * S[(_R_PX + WPX_INV_WHOVER) * _B + j]
+            fx = -(dh * scale) * vix
+            fy = -(dh * scale) * viy
+            fz = thrust - (dv * scale) * viz
+        else:
+            fx = -dh * vix
+            fy = -dh * viy
+            fz = thrust - dv * viz
+        S[(_R_WR + 0) * _B + j] += fx
+        S[(_R_WR + 1) * _B + j] += fy
+        S[(_R_WR + 2) * _B + j] += fz
+        S[(_R_WR + 3) * _B + j] += ly * fz - lz * fy
+        S[(_R_WR + 4) * _B + j] += lz * fx - lx * fz
+        S[(_R_WR + 5) * _B + j] += lx * fy - ly * fx + delta * c * f
+
+
+@_jit_inline
+def _soa_motor(S, i, L, asym):
+    """Rotor ``i``'s first-order motor (world_deriv's last loop) into row _R_D + STATE_DIM + i."""
+    for j in range(L):
+        fmax = S[(_R_P + WP_FMAX) * _B + j]
+        cmd = min(max(S[(_R_U + i) * _B + j], 0.0), fmax)
+        d = cmd - S[(_R_T + STATE_DIM + i) * _B + j]
+        if asym:
+            inv_up = S[(_R_INV + 2) * _B + j]
+            inv_down = S[(_R_INV + 3) * _B + j]
+            S[(_R_D + STATE_DIM + i) * _B + j] = d * (inv_up if d > 0.0 else inv_down)
+        else:
+            S[(_R_D + STATE_DIM + i) * _B + j] = d * S[(_R_INV + 1) * _B + j]
+
+
+@_jit_inline
+def _soa_speed(S, src, i, L, f0):
+    """Row _R_WRS + i = :func:`rotor_speed` of the thrust in row ``src + STATE_DIM + i``: its three
+    branches each evaluated and one selected (the same floats; the lanes vectorise)."""
+    for j in range(L):
+        f = S[(src + STATE_DIM + i) * _B + j]
+        kf = S[(_R_PX + WPX_KF) * _B + j]
+        high = math.sqrt(f / kf)
+        s = f / f0
+        low = math.sqrt(f0 / kf) * s * (1.5 - 0.5 * s)
+        S[(_R_WRS + i) * _B + j] = high if f >= f0 else (0.0 if f <= 0.0 else low)
+
+
+@_jit_inline
+def _soa_hr_add(S, i, L):
+    """Row _R_HR -= delta_i wr_i (rotor_momentum's loop body, before its factor I_r)."""
+    for j in range(L):
+        S[_R_HR * _B + j] -= S[(_R_P + WP_ROTORS + 4 * i + 3) * _B + j] * S[(_R_WRS + i) * _B + j]
+
+
+@_jit_inline
+def _soa_speeds(S, src, nr, L, f0, rotors):
+    """Rows _R_WRS: the rotor speeds of the state in rows ``src`` (rotor_speeds); with ``rotors`` also
+    row _R_HR, their sum_i -delta_i wr_i."""
+    _soa_speed(S, src, 0, L, f0)
+    _soa_speed(S, src, 1, L, f0)
+    if nr > 2:
+        _soa_speed(S, src, 2, L, f0)
+        _soa_speed(S, src, 3, L, f0)
+    if rotors:
+        for j in range(L):
+            S[_R_HR * _B + j] = 0.0
+        _soa_hr_add(S, 0, L)
+        _soa_hr_add(S, 1, L)
+        if nr > 2:
+            _soa_hr_add(S, 2, L)
+            _soa_hr_add(S, 3, L)
+
+
+@_jit_inline
+def _soa_rates_from_momentum(S, dst, c, src, L):
+    """Rows ``dst + 10..12`` = I^-1 (K + c k - h_r e_3), K in rows _R_K, k in rows ``src + 10..12``,
+    h_r = I_r * row _R_HR (step_world's _set_rates_from_momentum of kx + c k[10], ky + c k[11], kz + c k[12])."""
+    J = _R_P + WP_IINV
+    for j in range(L):
+        kx = S[_R_K * _B + j] + c * S[(src + 10) * _B + j]
+        ky = S[(_R_K + 1) * _B + j] + c * S[(src + 11) * _B + j]
+        kz = S[(_R_K + 2) * _B + j] + c * S[(src + 12) * _B + j]
+        kz -= S[_R_HR * _B + j] * S[(_R_PX + WPX_IR) * _B + j]
+        S[(dst + 10) * _B + j] = S[J * _B + j] * kx + S[(J + 1) * _B + j] * ky + S[(J + 2) * _B + j] * kz
+        S[(dst + 11) * _B + j] = S[(J + 3) * _B + j] * kx + S[(J + 4) * _B + j] * ky + S[(J + 5) * _B + j] * kz
+        S[(dst + 12) * _B + j] = S[(J + 6) * _B + j] * kx + S[(J + 7) * _B + j] * ky + S[(J + 8) * _B + j] * kz
 
 
 @_jit
-def _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach,
+def _soa_deriv(S, L, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach,
                speed_drag, rotors, asym):
     """world_deriv of the stage state (rows _R_T) into rows _R_D, for every lane; with ``speed_drag`` or
-    ``rotors``, rows _R_WRS hold the stage state's rotor speeds; with ``rotors``, rows _R_D[10:13] are
-    K_dot = tau - Omega x K (world_deriv's momentum form)."""
-    B = BLOCK
+    ``rotors``, rows _R_WRS (and _R_HR) hold the stage state's rotor speeds; with ``rotors``, rows
+    _R_D[10:13] are K_dot = tau - Omega x K (world_deriv's momentum form)."""
     any_near = 0
-    for j in range(B):
-        qw = S[(_R_T + 6) * B + j]
-        qx = S[(_R_T + 7) * B + j]
-        qy = S[(_R_T + 8) * B + j]
-        qz = S[(_R_T + 9) * B + j]
+    for j in range(L):
+        qw = S[(_R_T + 6) * _B + j]
+        qx = S[(_R_T + 7) * _B + j]
+        qy = S[(_R_T + 8) * _B + j]
+        qz = S[(_R_T + 9) * _B + j]
         s = 2.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
-        S[(_R_ROT + 0) * B + j] = 1.0 - s * (qy * qy + qz * qz)
-        S[(_R_ROT + 1) * B + j] = s * (qx * qy - qw * qz)
-        S[(_R_ROT + 2) * B + j] = s * (qx * qz + qw * qy)
-        S[(_R_ROT + 3) * B + j] = s * (qx * qy + qw * qz)
-        S[(_R_ROT + 4) * B + j] = 1.0 - s * (qx * qx + qz * qz)
-        S[(_R_ROT + 5) * B + j] = s * (qy * qz - qw * qx)
-        S[(_R_ROT + 6) * B + j] = s * (qx * qz - qw * qy)
-        S[(_R_ROT + 7) * B + j] = s * (qy * qz + qw * qx)
-        S[(_R_ROT + 8) * B + j] = 1.0 - s * (qx * qx + qy * qy)
+        R00 = 1.0 - s * (qy * qy + qz * qz)
+        R01 = s * (qx * qy - qw * qz)
+        R02 = s * (qx * qz + qw * qy)
+        R10 = s * (qx * qy + qw * qz)
+        R11 = 1.0 - s * (qx * qx + qz * qz)
+        R12 = s * (qy * qz - qw * qx)
+        R20 = s * (qx * qz - qw * qy)
+        R21 = s * (qy * qz + qw * qx)
+        R22 = 1.0 - s * (qx * qx + qy * qy)
+        S[(_R_ROT + 0) * _B + j] = R00
+        S[(_R_ROT + 1) * _B + j] = R01
+        S[(_R_ROT + 2) * _B + j] = R02
+        S[(_R_ROT + 3) * _B + j] = R10
+        S[(_R_ROT + 4) * _B + j] = R11
+        S[(_R_ROT + 5) * _B + j] = R12
+        S[(_R_ROT + 6) * _B + j] = R20
+        S[(_R_ROT + 7) * _B + j] = R21
+        S[(_R_ROT + 8) * _B + j] = R22
         # air-relative CoM velocity in the body frame, R^T (p_dot - wind)
-        ax = S[(_R_T + 3) * B + j] - S[(_R_EXT + EXT_WIND) * B + j]
-        ay = S[(_R_T + 4) * B + j] - S[(_R_EXT + EXT_WIND + 1) * B + j]
-        az = S[(_R_T + 5) * B + j] - S[(_R_EXT + EXT_WIND + 2) * B + j]
-        S[(_R_VB + 0) * B + j] = S[(_R_ROT + 0) * B + j] * ax + S[(_R_ROT + 3) * B + j] * ay + S[(_R_ROT + 6) * B + j] * az
-        S[(_R_VB + 1) * B + j] = S[(_R_ROT + 1) * B + j] * ax + S[(_R_ROT + 4) * B + j] * ay + S[(_R_ROT + 7) * B + j] * az
-        S[(_R_VB + 2) * B + j] = S[(_R_ROT + 2) * B + j] * ax + S[(_R_ROT + 5) * B + j] * ay + S[(_R_ROT + 8) * B + j] * az
+        ax = S[(_R_T + 3) * _B + j] - S[(_R_EXT + EXT_WIND) * _B + j]
+        ay = S[(_R_T + 4) * _B + j] - S[(_R_EXT + EXT_WIND + 1) * _B + j]
+        az = S[(_R_T + 5) * _B + j] - S[(_R_EXT + EXT_WIND + 2) * _B + j]
+        S[(_R_VB + 0) * _B + j] = R00 * ax + R10 * ay + R20 * az
+        S[(_R_VB + 1) * _B + j] = R01 * ax + R11 * ay + R21 * az
+        S[(_R_VB + 2) * _B + j] = R02 * ax + R12 * ay + R22 * az
         for k in range(6):
-            S[(_R_WR + k) * B + j] = 0.0
-        if contact and S[(_R_T + 2) * B + j] < reach:
-            any_near += 1
-    for i in range(nr):
-        pb = _R_P + WP_ROTORS + 4 * i
-        for j in range(B):
-            R20 = S[(_R_ROT + 6) * B + j]
-            R21 = S[(_R_ROT + 7) * B + j]
-            R22 = S[(_R_ROT + 8) * B + j]
-            vbx = S[(_R_VB + 0) * B + j]
-            vby = S[(_R_VB + 1) * B + j]
-            vbz = S[(_R_VB + 2) * B + j]
-            wx = S[(_R_T + 10) * B + j]
-            wy = S[(_R_T + 11) * B + j]
-            wz = S[(_R_T + 12) * B + j]
-            c = S[(_R_P + WP_C) * B + j]
-            dh = S[(_R_P + WP_DH) * B + j]
-            dv = S[(_R_P + WP_DV) * B + j]
-            lx = S[(pb + 0) * B + j]
-            ly = S[(pb + 1) * B + j]
-            lz = S[(pb + 2) * B + j]
-            delta = S[(pb + 3) * B + j]
-            f = S[(_R_T + STATE_DIM + i) * B + j]
-            thrust = f
-            if ge > 0.0 and cheeseman:
-                hz = S[(_R_T + 2) * B + j] + R20 * lx + R21 * ly + R22 * lz
-                if hz < ge_zmin:
-                    hz = ge_zmin
-                ratio = prop_r / (4.0 * hz)
-                thrust = f / (1.0 - ratio * ratio)
-            elif ge > 0.0:
-                hz = S[(_R_T + 2) * B + j] + R20 * lx + R21 * ly + R22 * lz
-                if hz < prop_r:
-                    hz = prop_r
-                ratio = prop_r / (4.0 * hz)
-                thrust = f * (1.0 + ge * ratio * ratio)
-            vix = vbx + (wy * lz - wz * ly)
-            viy = vby + (wz * lx - wx * lz)
-            viz = vbz + (wx * ly - wy * lx)
-            if speed_drag:
-                # drag per rad/s of rotor speed, equal to (D_h, D_v) at the hover rotor speed
-                scale = S[(_R_WRS + i) * B + j] * S[(_R_PX + WPX_INV_WHOVER) * B + j]
-                fx = -(dh * scale) * vix
-                fy = -(dh * scale) * viy
-                fz = thrust - (dv * scale) * viz
-            else:
-                fx = -dh * vix
-                fy = -dh * viy
-                fz = thrust - dv * viz
-            S[(_R_WR + 0) * B + j] += fx
-            S[(_R_WR + 1) * B + j] += fy
-            S[(_R_WR + 2) * B + j] += fz
-            S[(_R_WR + 3) * B + j] += ly * fz - lz * fy
-            S[(_R_WR + 4) * B + j] += lz * fx - lx * fz
-            S[(_R_WR + 5) * B + j] += lx * fy - ly * fx + delta * c * f
-    for j in range(B):
-        w0 = S[(_R_WR + 0) * B + j]
-        w1 = S[(_R_WR + 1) * B + j]
-        w2 = S[(_R_WR + 2) * B + j]
-        S[(_R_FW + 0) * B + j] = (S[(_R_ROT + 0) * B + j] * w0 + S[(_R_ROT + 1) * B + j] * w1
-                                  + S[(_R_ROT + 2) * B + j] * w2 + S[(_R_EXT + EXT_FORCE) * B + j])
-        S[(_R_FW + 1) * B + j] = (S[(_R_ROT + 3) * B + j] * w0 + S[(_R_ROT + 4) * B + j] * w1
-                                  + S[(_R_ROT + 5) * B + j] * w2 + S[(_R_EXT + EXT_FORCE + 1) * B + j])
-        S[(_R_FW + 2) * B + j] = (S[(_R_ROT + 6) * B + j] * w0 + S[(_R_ROT + 7) * B + j] * w1
-                                  + S[(_R_ROT + 8) * B + j] * w2 + S[(_R_EXT + EXT_FORCE + 2) * B + j]
-                                  - S[(_R_P + WP_MASS) * B + j] * mass_g)
-        S[(_R_FW + 3) * B + j] = S[(_R_EXT + EXT_TORQUE) * B + j]
-        S[(_R_FW + 4) * B + j] = S[(_R_EXT + EXT_TORQUE + 1) * B + j]
-        S[(_R_FW + 5) * B + j] = S[(_R_EXT + EXT_TORQUE + 2) * B + j]
+            S[(_R_WR + k) * _B + j] = 0.0
+        any_near += contact and S[(_R_T + 2) * _B + j] < reach
+    _soa_rotor(S, 0, L, ge, cheeseman, prop_r, ge_zmin, speed_drag)
+    _soa_rotor(S, 1, L, ge, cheeseman, prop_r, ge_zmin, speed_drag)
+    if nr > 2:
+        _soa_rotor(S, 2, L, ge, cheeseman, prop_r, ge_zmin, speed_drag)
+        _soa_rotor(S, 3, L, ge, cheeseman, prop_r, ge_zmin, speed_drag)
+    for j in range(L):
+        w0 = S[(_R_WR + 0) * _B + j]
+        w1 = S[(_R_WR + 1) * _B + j]
+        w2 = S[(_R_WR + 2) * _B + j]
+        S[(_R_FW + 0) * _B + j] = (S[(_R_ROT + 0) * _B + j] * w0 + S[(_R_ROT + 1) * _B + j] * w1
+                                   + S[(_R_ROT + 2) * _B + j] * w2 + S[(_R_EXT + EXT_FORCE) * _B + j])
+        S[(_R_FW + 1) * _B + j] = (S[(_R_ROT + 3) * _B + j] * w0 + S[(_R_ROT + 4) * _B + j] * w1
+                                   + S[(_R_ROT + 5) * _B + j] * w2 + S[(_R_EXT + EXT_FORCE + 1) * _B + j])
+        S[(_R_FW + 2) * _B + j] = (S[(_R_ROT + 6) * _B + j] * w0 + S[(_R_ROT + 7) * _B + j] * w1
+                                   + S[(_R_ROT + 8) * _B + j] * w2 + S[(_R_EXT + EXT_FORCE + 2) * _B + j]
+                                   - S[(_R_P + WP_MASS) * _B + j] * mass_g)
+        S[(_R_FW + 3) * _B + j] = S[(_R_EXT + EXT_TORQUE) * _B + j]
+        S[(_R_FW + 4) * _B + j] = S[(_R_EXT + EXT_TORQUE + 1) * _B + j]
+        S[(_R_FW + 5) * _B + j] = S[(_R_EXT + EXT_TORQUE + 2) * _B + j]
     if any_near > 0:
+        # penalty contact at the feet (world_deriv's), lane by lane (rare: only near the ground)
         for k in range(n_feet):
             p0, p1, p2 = feet[k, 0], feet[k, 1], feet[k, 2]
-            for j in range(B):
-                z = S[(_R_T + 2) * B + j]
-                R00 = S[(_R_ROT + 0) * B + j]
-                R01 = S[(_R_ROT + 1) * B + j]
-                R02 = S[(_R_ROT + 2) * B + j]
-                R10 = S[(_R_ROT + 3) * B + j]
-                R11 = S[(_R_ROT + 4) * B + j]
-                R12 = S[(_R_ROT + 5) * B + j]
-                R20 = S[(_R_ROT + 6) * B + j]
-                R21 = S[(_R_ROT + 7) * B + j]
-                R22 = S[(_R_ROT + 8) * B + j]
+            for j in range(L):
+                z = S[(_R_T + 2) * _B + j]
+                R20 = S[(_R_ROT + 6) * _B + j]
+                R21 = S[(_R_ROT + 7) * _B + j]
+                R22 = S[(_R_ROT + 8) * _B + j]
                 r2 = R20 * p0 + R21 * p1 + R22 * p2
                 depth = -(z + r2)
                 if z < reach and depth > 0.0:
-                    wx = S[(_R_T + 10) * B + j]
-                    wy = S[(_R_T + 11) * B + j]
-                    wz = S[(_R_T + 12) * B + j]
+                    R00 = S[(_R_ROT + 0) * _B + j]
+                    R01 = S[(_R_ROT + 1) * _B + j]
+                    R02 = S[(_R_ROT + 2) * _B + j]
+                    R10 = S[(_R_ROT + 3) * _B + j]
+                    R11 = S[(_R_ROT + 4) * _B + j]
+                    R12 = S[(_R_ROT + 5) * _B + j]
+                    wx = S[(_R_T + 10) * _B + j]
+                    wy = S[(_R_T + 11) * _B + j]
+                    wz = S[(_R_T + 12) * _B + j]
                     ow0 = R00 * wx + R01 * wy + R02 * wz
                     ow1 = R10 * wx + R11 * wy + R12 * wz
                     ow2 = R20 * wx + R21 * wy + R22 * wz
                     r0 = R00 * p0 + R01 * p1 + R02 * p2
                     r1 = R10 * p0 + R11 * p1 + R12 * p2
-                    v0 = S[(_R_T + 3) * B + j] + ow1 * r2 - ow2 * r1
-                    v1 = S[(_R_T + 4) * B + j] + ow2 * r0 - ow0 * r2
-                    v2 = S[(_R_T + 5) * B + j] + ow0 * r1 - ow1 * r0
+                    v0 = S[(_R_T + 3) * _B + j] + ow1 * r2 - ow2 * r1
+                    v1 = S[(_R_T + 4) * _B + j] + ow2 * r0 - ow0 * r2
+                    v2 = S[(_R_T + 5) * _B + j] + ow0 * r1 - ow1 * r0
                     fn = k_c * depth - b_c * v2
                     if fn < 0.0:
-                        fn = 0.0
-                    s = math.sqrt(v0 * v0 + v1 * v1 + v_eps * v_eps)
-                    f0 = -mu * fn * v0 / s
-                    f1 = -mu * fn * v1 / s
-                    S[(_R_FW + 0) * B + j] += f0
-                    S[(_R_FW + 1) * B + j] += f1
-                    S[(_R_FW + 2) * B + j] += fn
-                    S[(_R_FW + 3) * B + j] += r1 * fn - r2 * f1
-                    S[(_R_FW + 4) * B + j] += r2 * f0 - r0 * fn
-                    S[(_R_FW + 5) * B + j] += r0 * f1 - r1 * f0
-    for j in range(B):
-        inv_mass = S[_R_INV * B + j]
-        S[(_R_D + 0) * B + j] = S[(_R_T + 3) * B + j]
-        S[(_R_D + 1) * B + j] = S[(_R_T + 4) * B + j]
-        S[(_R_D + 2) * B + j] = S[(_R_T + 5) * B + j]
-        S[(_R_D + 3) * B + j] = S[(_R_FW + 0) * B + j] * inv_mass
-        S[(_R_D + 4) * B + j] = S[(_R_FW + 1) * B + j] * inv_mass
-        S[(_R_D + 5) * B + j] = S[(_R_FW + 2) * B + j] * inv_mass
-        qw = S[(_R_T + 6) * B + j]
-        qx = S[(_R_T + 7) * B + j]
-        qy = S[(_R_T + 8) * B + j]
-        qz = S[(_R_T + 9) * B + j]
-        wx = S[(_R_T + 10) * B + j]
-        wy = S[(_R_T + 11) * B + j]
-        wz = S[(_R_T + 12) * B + j]
-        S[(_R_D + 6) * B + j] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-        S[(_R_D + 7) * B + j] = 0.5 * (qw * wx + qy * wz - qz * wy)
-        S[(_R_D + 8) * B + j] = 0.5 * (qw * wy - qx * wz + qz * wx)
-        S[(_R_D + 9) * B + j] = 0.5 * (qw * wz + qx * wy - qy * wx)
-        Tw0 = S[(_R_FW + 3) * B + j]
-        Tw1 = S[(_R_FW + 4) * B + j]
-        Tw2 = S[(_R_FW + 5) * B + j]
-        tb0 = (S[(_R_WR + 3) * B + j] + S[(_R_ROT + 0) * B + j] * Tw0 + S[(_R_ROT + 3) * B + j] * Tw1
-               + S[(_R_ROT + 6) * B + j] * Tw2)
-        tb1 = (S[(_R_WR + 4) * B + j] + S[(_R_ROT + 1) * B + j] * Tw0 + S[(_R_ROT + 4) * B + j] * Tw1
-               + S[(_R_ROT + 7) * B + j] * Tw2)
-        tb2 = (S[(_R_WR + 5) * B + j] + S[(_R_ROT + 2) * B + j] * Tw0 + S[(_R_ROT + 5) * B + j] * Tw1
-               + S[(_R_ROT + 8) * B + j] * Tw2)
-        I = _R_P + WP_I
-        L0 = S[I * B + j] * wx + S[(I + 1) * B + j] * wy + S[(I + 2) * B + j] * wz
-        L1 = S[(I + 3) * B + j] * wx + S[(I + 4) * B + j] * wy + S[(I + 5) * B + j] * wz
-        L2 = S[(I + 6) * B + j] * wx + S[(I + 7) * B + j] * wy + S[(I + 8) * B + j] * wz
+                        fn = 0.0  # the floor pushes, never pulls
+                    sv = math.sqrt(v0 * v0 + v1 * v1 + v_eps * v_eps)
+                    f0 = -mu * fn * v0 / sv
+                    f1 = -mu * fn * v1 / sv
+                    S[(_R_FW + 0) * _B + j] += f0
+                    S[(_R_FW + 1) * _B + j] += f1
+                    S[(_R_FW + 2) * _B + j] += fn
+                    S[(_R_FW + 3) * _B + j] += r1 * fn - r2 * f1
+                    S[(_R_FW + 4) * _B + j] += r2 * f0 - r0 * fn
+                    S[(_R_FW + 5) * _B + j] += r0 * f1 - r1 * f0
+    I = _R_P + WP_I
+    J = _R_P + WP_IINV
+    for j in range(L):
+        inv_mass = S[_R_INV * _B + j]
+        S[(_R_D + 0) * _B + j] = S[(_R_T + 3) * _B + j]
+        S[(_R_D + 1) * _B + j] = S[(_R_T + 4) * _B + j]
+        S[(_R_D + 2) * _B + j] = S[(_R_T + 5) * _B + j]
+        S[(_R_D + 3) * _B + j] = S[(_R_FW + 0) * _B + j] * inv_mass
+        S[(_R_D + 4) * _B + j] = S[(_R_FW + 1) * _B + j] * inv_mass
+        S[(_R_D + 5) * _B + j] = S[(_R_FW + 2) * _B + j] * inv_mass
+        qw = S[(_R_T + 6) * _B + j]
+        qx = S[(_R_T + 7) * _B + j]
+        qy = S[(_R_T + 8) * _B + j]
+        qz = S[(_R_T + 9) * _B + j]
+        wx = S[(_R_T + 10) * _B + j]
+        wy = S[(_R_T + 11) * _B + j]
+        wz = S[(_R_T + 12) * _B + j]
+        S[(_R_D + 6) * _B + j] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+        S[(_R_D + 7) * _B + j] = 0.5 * (qw * wx + qy * wz - qz * wy)
+        S[(_R_D + 8) * _B + j] = 0.5 * (qw * wy - qx * wz + qz * wx)
+        S[(_R_D + 9) * _B + j] = 0.5 * (qw * wz + qx * wy - qy * wx)
+        Tw0 = S[(_R_FW + 3) * _B + j]
+        Tw1 = S[(_R_FW + 4) * _B + j]
+        Tw2 = S[(_R_FW + 5) * _B + j]
+        tb0 = (S[(_R_WR + 3) * _B + j] + S[(_R_ROT + 0) * _B + j] * Tw0 + S[(_R_ROT + 3) * _B + j] * Tw1
+               + S[(_R_ROT + 6) * _B + j] * Tw2)
+        tb1 = (S[(_R_WR + 4) * _B + j] + S[(_R_ROT + 1) * _B + j] * Tw0 + S[(_R_ROT + 4) * _B + j] * Tw1
+               + S[(_R_ROT + 7) * _B + j] * Tw2)
+        tb2 = (S[(_R_WR + 5) * _B + j] + S[(_R_ROT + 2) * _B + j] * Tw0 + S[(_R_ROT + 5) * _B + j] * Tw1
+               + S[(_R_ROT + 8) * _B + j] * Tw2)
+        L0 = S[I * _B + j] * wx + S[(I + 1) * _B + j] * wy + S[(I + 2) * _B + j] * wz
+        L1 = S[(I + 3) * _B + j] * wx + S[(I + 4) * _B + j] * wy + S[(I + 5) * _B + j] * wz
+        L2 = S[(I + 6) * _B + j] * wx + S[(I + 7) * _B + j] * wy + S[(I + 8) * _B + j] * wz
         if rotors:
-            hr = 0.0
-            for i in range(nr):
-                hr -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
-            K2 = L2 + hr * S[(_R_PX + WPX_IR) * B + j]
-            S[(_R_D + 10) * B + j] = tb0 - (wy * K2 - wz * L1)
-            S[(_R_D + 11) * B + j] = tb1 - (wz * L0 - wx * K2)
-            S[(_R_D + 12) * B + j] = tb2 - (wx * L1 - wy * L0)
+            # gyrostat in momentum form: K_dot = tau - Omega x K, K = I Omega + h_r e_3
+            K2 = L2 + S[_R_HR * _B + j] * S[(_R_PX + WPX_IR) * _B + j]
+            S[(_R_D + 10) * _B + j] = tb0 - (wy * K2 - wz * L1)
+            S[(_R_D + 11) * _B + j] = tb1 - (wz * L0 - wx * K2)
+            S[(_R_D + 12) * _B + j] = tb2 - (wx * L1 - wy * L0)
         else:
             e0 = tb0 - (wy * L2 - wz * L1)
             e1 = tb1 - (wz * L0 - wx * L2)
             e2 = tb2 - (wx * L1 - wy * L0)
-            J = _R_P + WP_IINV
-            S[(_R_D + 10) * B + j] = S[J * B + j] * e0 + S[(J + 1) * B + j] * e1 + S[(J + 2) * B + j] * e2
-            S[(_R_D + 11) * B + j] = S[(J + 3) * B + j] * e0 + S[(J + 4) * B + j] * e1 + S[(J + 5) * B + j] * e2
-            S[(_R_D + 12) * B + j] = S[(J + 6) * B + j] * e0 + S[(J + 7) * B + j] * e1 + S[(J + 8) * B + j] * e2
-    if asym:
-        for i in range(nr):
-            for j in range(B):
-                inv_up = S[(_R_INV + 2) * B + j]
-                inv_down = S[(_R_INV + 3) * B + j]
-                fmax = S[(_R_P + WP_FMAX) * B + j]
-                cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
-                d = cmd - S[(_R_T + STATE_DIM + i) * B + j]
-                S[(_R_D + STATE_DIM + i) * B + j] = d * (inv_up if d > 0.0 else inv_down)
-    else:
-        for i in range(nr):
-            for j in range(B):
-                inv_tau = S[(_R_INV + 1) * B + j]
-                fmax = S[(_R_P + WP_FMAX) * B + j]
-                cmd = min(max(S[(_R_U + i) * B + j], 0.0), fmax)
-                S[(_R_D + STATE_DIM + i) * B + j] = (cmd - S[(_R_T + STATE_DIM + i) * B + j]) * inv_tau
-
-
-@_jit
-def _soa_rotor_speeds(S, src, nr, f0):
-    """Rows _R_WRS = :func:`rotor_speed` of the thrusts in rows ``src + STATE_DIM + i`` (rotor_speeds)."""
-    B = BLOCK
-    for i in range(nr):
-        for j in range(B):
-            # rotor_speed's three branches, each evaluated and one selected (so the lanes vectorise)
-            f = S[(src + STATE_DIM + i) * B + j]
-            kf = S[(_R_PX + WPX_KF) * B + j]
-            high = math.sqrt(f / kf)
-            s = f / f0
-            low = math.sqrt(f0 / kf) * s * (1.5 - 0.5 * s)
-            S[(_R_WRS + i) * B + j] = high if f >= f0 else (0.0 if f <= 0.0 else low)
-
-
-@_jit
-def _soa_rates_from_momentum(S, dst, nr, c, src):
-    """Rows ``dst + 10..12`` = I^-1 (K + c k - h_r e_3), K in rows _R_K, k in rows ``src + 10..12``, h_r from
-    rows _R_WRS (step_world's _set_rates_from_momentum of kx + c k[10], ky + c k[11], kz + c k[12])."""
-    B = BLOCK
-    for j in range(B):
-        kx = S[_R_K * B + j] + c * S[(src + 10) * B + j]
-        ky = S[(_R_K + 1) * B + j] + c * S[(src + 11) * B + j]
-        kz = S[(_R_K + 2) * B + j] + c * S[(src + 12) * B + j]
-        h = 0.0
-        for i in range(nr):
-            h -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
-        kz -= h * S[(_R_PX + WPX_IR) * B + j]
-        J = _R_P + WP_IINV
-        S[(dst + 10) * B + j] = S[J * B + j] * kx + S[(J + 1) * B + j] * ky + S[(J + 2) * B + j] * kz
-        S[(dst + 11) * B + j] = S[(J + 3) * B + j] * kx + S[(J + 4) * B + j] * ky + S[(J + 5) * B + j] * kz
-        S[(dst + 12) * B + j] = S[(J + 6) * B + j] * kx + S[(J + 7) * B + j] * ky + S[(J + 8) * B + j] * kz
+            S[(_R_D + 10) * _B + j] = S[J * _B + j] * e0 + S[(J + 1) * _B + j] * e1 + S[(J + 2) * _B + j] * e2
+            S[(_R_D + 11) * _B + j] = S[(J + 3) * _B + j] * e0 + S[(J + 4) * _B + j] * e1 + S[(J + 5) * _B + j] * e2
+            S[(_R_D + 12) * _B + j] = S[(J + 6) * _B + j] * e0 + S[(J + 7) * _B + j] * e1 + S[(J + 8) * _B + j] * e2
+    _soa_motor(S, 0, L, asym)
+    _soa_motor(S, 1, L, asym)
+    if nr > 2:
+        _soa_motor(S, 2, L, asym)
+        _soa_motor(S, 3, L, asym)
 
 
 @_jit
 def soa_supported(gp):
-    """Whether the block path models ``gp``'s physics (every PhysicsModel effect now; kept as the one switch)."""
+    """Whether the block path models ``gp``'s physics (every PhysicsModel effect; kept as the one switch)."""
     return True
 
 
@@ -825,15 +871,15 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     """:func:`step_world` for each of the worlds ``ws[:nw]`` (nw <= BLOCK; ``S``: (SOA_SIZE,) scratch).
 
     The worlds off their launch platform are stepped together, vectorised across them, when there
-    are at least ``SOA_MIN_LANES`` of them and :func:`soa_supported` models the physics; every
-    other world is handed to :func:`step_world`. Either way each world gets the same floats.
+    are at least ``SOA_MIN_LANES`` of them; every other world is handed to :func:`step_world`.
+    Either way each world gets the same floats.
     """
-    B = BLOCK
+    L = BLOCK
     ns = x.shape[1]
     nr = ns - STATE_DIM
     dt = gp[GP_DT]
     # lanes: the worlds off the platform; the others are stepped alone (their platform sub-steps)
-    lane = np.empty(B, dtype=np.int64)
+    lane = np.empty(L, dtype=np.int64)
     nl = 0
     for m in range(nw):
         w = ws[m]
@@ -842,30 +888,30 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         else:
             lane[nl] = w
             nl += 1
-    if nl < SOA_MIN_LANES or not soa_supported(gp):  # (a few worlds cost less one by one)
+    if nl < SOA_MIN_LANES or not soa_supported(gp) or (nr != 2 and nr != 4):  # (a few cost less one by one)
         for j in range(nl):
             step_world(lane[j], x[lane[j]], u[lane[j]], n_steps, wp, gp, feet, ext, plat, diag, status)
         return
-    for j in range(nl, B):
+    for j in range(nl, L):
         lane[j] = lane[0]  # padding lanes repeat lane 0; their results are discarded
     np_ = WP_ROTORS + 4 * nr
-    for j in range(B):
+    for j in range(L):
         w = lane[j]
         for r in range(ns):
-            S[(_R_X + r) * B + j] = x[w, r]
+            S[(_R_X + r) * _B + j] = x[w, r]
         for r in range(np_):
-            S[(_R_P + r) * B + j] = wp[w, r]
+            S[(_R_P + r) * _B + j] = wp[w, r]
         for r in range(EXT_SIZE):
-            S[(_R_EXT + r) * B + j] = ext[w, r]
+            S[(_R_EXT + r) * _B + j] = ext[w, r]
         for r in range(nr):
-            S[(_R_U + r) * B + j] = u[w, r]
+            S[(_R_U + r) * _B + j] = u[w, r]
         for r in range(WPX_SIZE):
-            S[(_R_PX + r) * B + j] = wp[w, np_ + r]
-        S[_R_INV * B + j] = 1.0 / wp[w, WP_MASS]
-        S[(_R_INV + 1) * B + j] = 1.0 / wp[w, WP_TAU]
-        S[(_R_INV + 2) * B + j] = 1.0 / wp[w, np_ + WPX_TAU_UP]
-        S[(_R_INV + 3) * B + j] = 1.0 / wp[w, np_ + WPX_TAU_DOWN]
-        S[_R_ALIVE * B + j] = 1.0
+            S[(_R_PX + r) * _B + j] = wp[w, np_ + r]
+        S[_R_INV * _B + j] = 1.0 / wp[w, WP_MASS]
+        S[(_R_INV + 1) * _B + j] = 1.0 / wp[w, WP_TAU]
+        S[(_R_INV + 2) * _B + j] = 1.0 / wp[w, np_ + WPX_TAU_UP]
+        S[(_R_INV + 3) * _B + j] = 1.0 / wp[w, np_ + WPX_TAU_DOWN]
+        S[_R_ALIVE * _B + j] = 1.0
     mass_g = gp[GP_G]
     ge = gp[GP_GE]
     cheeseman = gp[GP_GE_MODEL] > 0.0
@@ -879,148 +925,139 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     asym = gp[GP_ASYM_LAG] > 0.0
     f0 = gp[GP_F0]
     n_feet = feet.shape[0]
-    impact = np.zeros(B)
+    impact = np.zeros(L)
     h_half = 0.5 * dt
     c6 = dt / 6.0
     xo = np.empty(ns)
     Rs = np.empty((3, 3))
-    v_feet = np.empty((B, n_feet))
-    for r in range(ns):
-        for j in range(B):
-            S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j]
+    v_feet = np.empty((L, n_feet))
+    nf = ns * _B  # the state rows as one run of floats (flat loops: the rows need not be constants)
+    n_alive = L
     for _ in range(n_steps):
+        for k in range(nf):
+            S[_R_T * _B + k] = S[_R_X * _B + k]
         if speeds:
-            _soa_rotor_speeds(S, _R_X, nr, f0)
+            _soa_speeds(S, _R_X, nr, L, f0, rotors)
         if rotors:
             I = _R_P + WP_I
-            for j in range(B):
-                w10 = S[(_R_X + 10) * B + j]
-                w11 = S[(_R_X + 11) * B + j]
-                w12 = S[(_R_X + 12) * B + j]
-                S[_R_K * B + j] = S[I * B + j] * w10 + S[(I + 1) * B + j] * w11 + S[(I + 2) * B + j] * w12
-                S[(_R_K + 1) * B + j] = S[(I + 3) * B + j] * w10 + S[(I + 4) * B + j] * w11 + S[(I + 5) * B + j] * w12
-                h = 0.0
-                for i in range(nr):
-                    h -= S[(_R_P + WP_ROTORS + 4 * i + 3) * B + j] * S[(_R_WRS + i) * B + j]
-                S[(_R_K + 2) * B + j] = (S[(I + 6) * B + j] * w10 + S[(I + 7) * B + j] * w11 + S[(I + 8) * B + j] * w12
-                                         + h * S[(_R_PX + WPX_IR) * B + j])
+            for j in range(L):
+                w10 = S[(_R_X + 10) * _B + j]
+                w11 = S[(_R_X + 11) * _B + j]
+                w12 = S[(_R_X + 12) * _B + j]
+                S[_R_K * _B + j] = S[I * _B + j] * w10 + S[(I + 1) * _B + j] * w11 + S[(I + 2) * _B + j] * w12
+                S[(_R_K + 1) * _B + j] = S[(I + 3) * _B + j] * w10 + S[(I + 4) * _B + j] * w11 + S[(I + 5) * _B + j] * w12
+                S[(_R_K + 2) * _B + j] = (S[(I + 6) * _B + j] * w10 + S[(I + 7) * _B + j] * w11
+                                          + S[(I + 8) * _B + j] * w12 + S[_R_HR * _B + j] * S[(_R_PX + WPX_IR) * _B + j])
         # the four RK4 stages, k_s in rows _R_D in turn; rows _R_ACC gather k1 + 2 k2 + 2 k3 + k4 in
         # step_world's order, and stage s > 0 evaluates at x + h k_s, h = (dt/2, dt/2, dt)
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
-                   speed_drag, rotors, asym)
-        for r in range(ns):
-            for j in range(B):
-                d = S[(_R_D + r) * B + j]
-                S[(_R_ACC + r) * B + j] = d
-                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
-        if speeds:
-            _soa_rotor_speeds(S, _R_T, nr, f0)
+        for s in range(4):
+            _soa_deriv(S, L, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps,
+                       reach, speed_drag, rotors, asym)
+            if s == 3:
+                break
+            hs = dt if s == 2 else h_half
+            if s == 0:
+                for k in range(nf):
+                    d = S[_R_D * _B + k]
+                    S[_R_ACC * _B + k] = d
+                    S[_R_T * _B + k] = S[_R_X * _B + k] + hs * d
+            else:
+                for k in range(nf):
+                    d = S[_R_D * _B + k]
+                    S[_R_ACC * _B + k] = S[_R_ACC * _B + k] + 2.0 * d
+                    S[_R_T * _B + k] = S[_R_X * _B + k] + hs * d
+            if speeds:
+                _soa_speeds(S, _R_T, nr, L, f0, rotors)
+            if rotors:
+                _soa_rates_from_momentum(S, _R_T, hs, _R_D, L)
+        # the step's result, and whether it is finite and sane (splitflyer_env.limits), per lane;
+        # rows _R_T hold v - v, 0 for a finite v and NaN else
+        for k in range(nf):
+            a = S[_R_ACC * _B + k] + S[_R_D * _B + k]
+            S[_R_ACC * _B + k] = a
+            v = S[_R_X * _B + k] + c6 * a
+            S[_R_NEW * _B + k] = v
+            S[_R_T * _B + k] = v - v
         if rotors:
-            _soa_rates_from_momentum(S, _R_T, nr, h_half, _R_D)
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
-                   speed_drag, rotors, asym)
-        for r in range(ns):
-            for j in range(B):
-                d = S[(_R_D + r) * B + j]
-                S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
-                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + h_half * d
-        if speeds:
-            _soa_rotor_speeds(S, _R_T, nr, f0)
-        if rotors:
-            _soa_rates_from_momentum(S, _R_T, nr, h_half, _R_D)
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
-                   speed_drag, rotors, asym)
-        for r in range(ns):
-            for j in range(B):
-                d = S[(_R_D + r) * B + j]
-                S[(_R_ACC + r) * B + j] = S[(_R_ACC + r) * B + j] + 2.0 * d
-                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j] + dt * d
-        if speeds:
-            _soa_rotor_speeds(S, _R_T, nr, f0)
-        if rotors:
-            _soa_rates_from_momentum(S, _R_T, nr, dt, _R_D)
-        _soa_deriv(S, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, ground, k_c, b_c, mu, v_eps, reach,
-                   speed_drag, rotors, asym)
-        # the step's result, and whether it is finite and sane (splitflyer_env.limits), per lane
-        for j in range(B):
-            S[_R_OK * B + j] = S[_R_ALIVE * B + j]
-        for r in range(ns):
-            for j in range(B):
-                a = S[(_R_ACC + r) * B + j] + S[(_R_D + r) * B + j]
-                S[(_R_ACC + r) * B + j] = a
-                v = S[(_R_X + r) * B + j] + c6 * a
-                S[(_R_NEW + r) * B + j] = v
-                if not math.isfinite(v):
-                    S[_R_OK * B + j] = 0.0
-        if rotors:
-            # the rates of the step's momentum, at the step's rotor speeds (a lane already non-finite
-            # is dead whatever they are, as step_world skips them then)
-            _soa_rotor_speeds(S, _R_NEW, nr, f0)
-            _soa_rates_from_momentum(S, _R_NEW, nr, c6, _R_ACC)
+            # the rates of the step's momentum at the step's rotor speeds (a lane already non-finite is
+            # dead whatever they are, as step_world skips them then)
+            _soa_speeds(S, _R_NEW, nr, L, f0, rotors)
+            _soa_rates_from_momentum(S, _R_NEW, c6, _R_ACC, L)
             for r in range(10, 13):
-                for j in range(B):
-                    if not math.isfinite(S[(_R_NEW + r) * B + j]):
-                        S[_R_OK * B + j] = 0.0
+                for j in range(L):
+                    v = S[(_R_NEW + r) * _B + j]
+                    S[(_R_T + r) * _B + j] += v - v
         n_dead = 0
         n_near = 0
-        for j in range(B):
-            v3 = S[(_R_NEW + 3) * B + j]
-            v4 = S[(_R_NEW + 4) * B + j]
-            v5 = S[(_R_NEW + 5) * B + j]
-            ok = S[_R_OK * B + j]
+        for j in range(L):
+            fin = 0.0
+            for r in range(ns):
+                fin += S[(_R_T + r) * _B + j]
+            ok = S[_R_ALIVE * _B + j]
+            if fin != 0.0:  # NaN: some row is not finite
+                ok = 0.0
+            v3 = S[(_R_NEW + 3) * _B + j]
+            v4 = S[(_R_NEW + 4) * _B + j]
+            v5 = S[(_R_NEW + 5) * _B + j]
             if v3 * v3 + v4 * v4 + v5 * v5 > BLOWUP_SPEED * BLOWUP_SPEED:
                 ok = 0.0
-            if (abs(S[(_R_NEW + 0) * B + j]) > BLOWUP_POSITION or abs(S[(_R_NEW + 1) * B + j]) > BLOWUP_POSITION
-                    or abs(S[(_R_NEW + 2) * B + j]) > BLOWUP_POSITION):
+            if (abs(S[(_R_NEW + 0) * _B + j]) > BLOWUP_POSITION or abs(S[(_R_NEW + 1) * _B + j]) > BLOWUP_POSITION
+                    or abs(S[(_R_NEW + 2) * _B + j]) > BLOWUP_POSITION):
                 ok = 0.0
-            if (abs(S[(_R_NEW + 10) * B + j]) > BLOWUP_BODY_RATE or abs(S[(_R_NEW + 11) * B + j]) > BLOWUP_BODY_RATE
-                    or abs(S[(_R_NEW + 12) * B + j]) > BLOWUP_BODY_RATE):
+            if (abs(S[(_R_NEW + 10) * _B + j]) > BLOWUP_BODY_RATE or abs(S[(_R_NEW + 11) * _B + j]) > BLOWUP_BODY_RATE
+                    or abs(S[(_R_NEW + 12) * _B + j]) > BLOWUP_BODY_RATE):
                 ok = 0.0
-            if ok < S[_R_ALIVE * B + j]:
+            if ok < S[_R_ALIVE * _B + j]:
                 n_dead += 1
-            S[_R_OK * B + j] = ok
+            S[_R_OK * _B + j] = ok
             near = 0.0
-            if ground and S[(_R_NEW + 2) * B + j] < reach:
+            if ground and S[(_R_NEW + 2) * _B + j] < reach:
                 near = ok
-            S[_R_NEAR * B + j] = near
-            n_near += near > 0.0
-            a6 = S[(_R_NEW + 6) * B + j]
-            a7 = S[(_R_NEW + 7) * B + j]
-            a8 = S[(_R_NEW + 8) * B + j]
-            a9 = S[(_R_NEW + 9) * B + j]
-            S[_R_QN * B + j] = math.sqrt(a6 ** 2 + a7 ** 2 + a8 ** 2 + a9 ** 2)
+            S[_R_NEAR * _B + j] = near
+            if near > 0.0:
+                n_near += 1
+            a6 = S[(_R_NEW + 6) * _B + j]
+            a7 = S[(_R_NEW + 7) * _B + j]
+            a8 = S[(_R_NEW + 8) * _B + j]
+            a9 = S[(_R_NEW + 9) * _B + j]
+            S[_R_QN * _B + j] = math.sqrt(a6 ** 2 + a7 ** 2 + a8 ** 2 + a9 ** 2)
         if n_dead > 0:
+            n_alive -= n_dead
             for j in range(nl):  # turned non-finite now: frozen at the last sane state (step_world's break)
-                if S[_R_OK * B + j] < S[_R_ALIVE * B + j]:
+                if S[_R_OK * _B + j] < S[_R_ALIVE * _B + j]:
                     status[lane[j]] |= STATUS_NONFINITE
+            for j in range(L):
+                S[_R_ALIVE * _B + j] = S[_R_OK * _B + j]
         if n_near > 0:
             for j in range(nl):  # the downward foot speeds at the start of the step (step_world's v_feet)
-                if S[_R_NEAR * B + j] > 0.0:
+                if S[_R_NEAR * _B + j] > 0.0:
                     for r in range(ns):
-                        xo[r] = S[(_R_X + r) * B + j]
+                        xo[r] = S[(_R_X + r) * _B + j]
                     _rot(xo[6], xo[7], xo[8], xo[9], Rs)
                     for f in range(n_feet):
                         v_feet[j, f] = -_foot_vz(xo, Rs, feet, f)
-        # commit the lanes still stepping (normalised quaternion), and start the next step's stage 0
-        for r in range(ns):
-            for j in range(B):
-                v = S[(_R_NEW + r) * B + j]
-                if S[_R_OK * B + j] > 0.0:
-                    S[(_R_X + r) * B + j] = v
-        for r in range(6, 10):
-            for j in range(B):
-                if S[_R_OK * B + j] > 0.0:
-                    S[(_R_X + r) * B + j] = S[(_R_X + r) * B + j] / S[_R_QN * B + j]
-        for r in range(ns):
-            for j in range(B):
-                S[(_R_T + r) * B + j] = S[(_R_X + r) * B + j]
-        for j in range(B):
-            S[_R_ALIVE * B + j] = S[_R_OK * B + j]
+        # commit the lanes still stepping, with the quaternion normalised
+        if n_alive == L:
+            for k in range(nf):
+                S[_R_X * _B + k] = S[_R_NEW * _B + k]
+            for j in range(L):
+                qn = S[_R_QN * _B + j]
+                S[(_R_X + 6) * _B + j] = S[(_R_X + 6) * _B + j] / qn
+                S[(_R_X + 7) * _B + j] = S[(_R_X + 7) * _B + j] / qn
+                S[(_R_X + 8) * _B + j] = S[(_R_X + 8) * _B + j] / qn
+                S[(_R_X + 9) * _B + j] = S[(_R_X + 9) * _B + j] / qn
+        else:
+            for j in range(L):
+                if S[_R_ALIVE * _B + j] > 0.0:
+                    for r in range(ns):
+                        S[(_R_X + r) * _B + j] = S[(_R_NEW + r) * _B + j]
+                    for r in range(6, 10):
+                        S[(_R_X + r) * _B + j] = S[(_R_X + r) * _B + j] / S[_R_QN * _B + j]
         if n_near > 0:
             for j in range(nl):
-                if S[_R_NEAR * B + j] > 0.0:
+                if S[_R_NEAR * _B + j] > 0.0:
                     for r in range(ns):
-                        xo[r] = S[(_R_X + r) * B + j]
+                        xo[r] = S[(_R_X + r) * _B + j]
                     _rot(xo[6], xo[7], xo[8], xo[9], Rs)
                     for f in range(n_feet):
                         r2 = Rs[2, 0] * feet[f, 0] + Rs[2, 1] * feet[f, 1] + Rs[2, 2] * feet[f, 2]
@@ -1031,7 +1068,7 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     for j in range(nl):
         w = lane[j]
         for r in range(ns):
-            x[w, r] = S[(_R_X + r) * B + j]
+            x[w, r] = S[(_R_X + r) * _B + j]
         diag[w, DG_TIME] += n_steps * dt
         if impact[j] > diag[w, DG_IMPACT]:
             diag[w, DG_IMPACT] = impact[j]
