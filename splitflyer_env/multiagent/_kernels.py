@@ -31,8 +31,9 @@ from ..task.terms import (
 )
 
 _jit = jit()
-# the per-agent helpers, inlined into the loops that call them (a call passing a dozen arrays costs
-# more than the helper itself: their reference counts)
+# inlined into the per-agent loops: the collision check's helpers, and the reference's entry (a call
+# passing a dozen arrays costs more than its common branch; the rarer branches' helpers stay calls,
+# so that the kernels compile in seconds)
 _inline = jit(inline="always")
 
 NEVER, GROUND, MIDAIR, START_SPLIT, MIDAIR_REDOCK, START_SPLIT_DOCK = 0, 1, 2, 3, 4, 5
@@ -44,7 +45,7 @@ C_SIZE = 26
 # per-agent terms (R, 2, T_SIZE): the module task's term row (splitflyer_env.task.terms)
 
 
-@_inline
+@_jit
 def _min_jerk(u):
     if u <= 0.0:
         return 0.0, 0.0, 0.0
@@ -53,7 +54,7 @@ def _min_jerk(u):
     return (u**3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u))
 
 
-@_inline
+@_jit
 def _table(tab, row, sink, dt, out):
     """Row ``row`` of a trajectory table (rows at k dt), held at its ends; past the end the
     reference keeps descending at ``sink`` m/s (touchdown into the floor)."""
@@ -71,7 +72,7 @@ def _table(tab, row, sink, dt, out):
         out[5] -= sink
 
 
-@_inline
+@_jit
 def _add_row(tab, row, out):
     """``out`` (9) += row ``row`` of a path table (held at both ends)."""
     row = min(max(row, 0), tab.shape[0] - 1)
@@ -133,7 +134,7 @@ def _schedule_reference(r, k, step, docked, split_at, split_done, hover, goal, d
             _add_row(mod_tab[k], step - int(round(ts / dt)) - int(cs[C_PATH_DELAY]), out)
 
 
-@_inline
+@_jit
 def _midair_reference(r, k, t, hover, goal, dz, cs, out):
     """After a mid-air release (``t`` s ago): first spread vertically (the upper module up, the
     lower down, C_SPREAD each, in C_SETTLE s), then move to the own points (``goal``, its height
@@ -158,7 +159,7 @@ def _midair_reference(r, k, t, hover, goal, dz, cs, out):
         out[8] += ddsb / (move * move) * lane
 
 
-@_inline
+@_jit
 def _return_reference(r, k, t, hover, goal, dz, cs, out):
     """The baseline's docking approach, ``t`` s into it (``out`` holds the hover point): both modules
     move in C_APPROACH_MOVE s (minimum jerk) from their own points, the upper (CW) one to its docked
@@ -348,16 +349,6 @@ def _evaluate_step_impl(step_count, K, docked, alive, split_at, split_done, hove
             if g:
                 n_gone += 1
     return n_gone
-
-
-def _references_rows_impl(rows, step_count, K, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, cs,
-                          out):
-    """:func:`reference_at` of both agents of robots ``rows`` at their arena's step into ``out`` (R, 2, 9)."""
-    for j in nb.prange(rows.shape[0]):
-        r = rows[j]
-        for k in range(2):
-            reference_at(r, k, step_count[r // K], docked[r] != 0, split_at, split_done, hover, goal, dz, quad_tab,
-                         mod_tab, cs, out[r, k])
 
 
 def _observe_step_impl(rows, step_count, K, docked, split_at, split_done, hover, goal, dz, quad_tab, mod_tab, la_steps,
@@ -579,9 +570,8 @@ def _builds(impl, name, size_arg):
 
 references = _builds(_references_impl, "references", -1)
 evaluate_step = _builds(_evaluate_step_impl, "evaluate_step", 11)
-references_rows = _builds(_references_rows_impl, "references_rows", 0)
 observe_step = _builds(_observe_step_impl, "observe_step", 0)
 
-__all__ = ["references", "map_actions", "evaluate_step", "references_rows", "observe_step",
+__all__ = ["references", "map_actions", "evaluate_step", "observe_step",
            "split_due", "residual_accel", "add_accel", "all_finite", "baseline_inputs", "baseline_command", "set_residuals", "hold_views", "C_SIZE",
            "T_SIZE"]

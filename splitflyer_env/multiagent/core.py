@@ -922,10 +922,10 @@ class MultiAgentTaskCore:
         if self.baseline:
             if fresh:
                 self._ref_now[...] = self.ref
-            else:  # the observed robots' (the others' are those of their last sense: same step)
-                KN.references_rows(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t,
-                                   self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, self.cs,
-                                   self._ref_now)
+            else:
+                steps = np.repeat(self.step_count, self.K) if self.K > 1 else self.step_count
+                KN.references(steps, docked, self.split_at, self.split_done_t, self.hover, self.goal, self.module_dz,
+                              self.quad_tab, self.mod_tab, self.cs, self._ref_now)
             ref_src = self._ref_now
             if self.residual_acceleration:
                 self._hold(meas)  # the next act ticks the baseline on it, once the residual is known
