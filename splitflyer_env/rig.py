@@ -412,10 +412,8 @@ class FlightRig:
         itself or the boards run their own attitude estimators."""
         if self._onboard_att or self._streams() is None:
             return self.measure()
-        if self._parallel:
-            sensor_models.mocap_measure_parallel(*self._fast_measure)
-        else:
-            sensor_models.mocap_measure(*self._fast_measure)
+        # (serial at every batch size: a parallel build lost to it on the shared 2-core machine)
+        sensor_models.mocap_measure(*self._fast_measure)
         return self._meas
 
     def _normals(self, rows, shape: tuple) -> np.ndarray:

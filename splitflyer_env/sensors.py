@@ -33,10 +33,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
-from ._jit import jit
 from .dynamics import _jit, _rot
 from .task._rng import fill_row
 
@@ -204,25 +202,6 @@ def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, 
     for j in range(worlds.shape[0]):
         _mocap_world(j, worlds[j], x, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel,
                      fresh, out_pos, out_rot, out_xi, streams, out_psi, draw, flat, R, E)
-
-
-MOCAP_CHUNK = 64  # worlds per task of the parallel build (its 3 x 3 scratch is allocated per task)
-
-
-@jit(parallel=True)
-def mocap_measure_parallel(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel,
-                           fresh, out_pos, out_rot, out_xi, streams, out_psi):
-    """:func:`mocap_measure` with the worlds shared out between threads (each world's floats are
-    the serial build's: worlds are independent, each draws from its own stream)."""
-    k = worlds.shape[0]
-    draw = streams.shape[0] > 0
-    flat = noise.reshape(noise.size)
-    for c in nb.prange((k + MOCAP_CHUNK - 1) // MOCAP_CHUNK):
-        R = np.empty((3, 3))
-        E = np.empty((3, 3))
-        for j in range(c * MOCAP_CHUNK, min(k, (c + 1) * MOCAP_CHUNK)):
-            _mocap_world(j, worlds[j], x, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos,
-                         vel, fresh, out_pos, out_rot, out_xi, streams, out_psi, draw, flat, R, E)
 
 
 @_jit

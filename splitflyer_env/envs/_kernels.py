@@ -16,11 +16,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
-
 from .._jit import jit
 from ..controllers.firmware import F_RES, firmware_period_serial, ground_tick_rows, quad_ground_ticks
-from ..dynamics import STATUS_NONFINITE, _clone
+from ..dynamics import STATUS_NONFINITE
 from ..onboard import MODE_THRUST_TORQUE, control_period_serial
 from ..sensors import mocap_measure
 from ..task.observation import module_obs
@@ -226,20 +224,17 @@ def observe(pos, vel, rot, gyro, psi, ref, ref_la, a, base_u, consts, rows, obs)
         _observe(rows[j], j, pos, vel, rot, gyro, psi, ref, ref_la, a, base_u, consts, obs)
 
 
-def _evaluate_observe_impl(table, la_steps, ref, ref_la, state, crashed, nonfinite, a, consts, step, ev,
-                           pos, vel, rot, gyro, psi, base_u, obs):
-    """:func:`evaluate` then :func:`observe` of every world, in one call."""
+@_jit
+def evaluate_observe(table, la_steps, ref, ref_la, state, crashed, nonfinite, a, consts, step, ev,
+                     pos, vel, rot, gyro, psi, base_u, obs):
+    """:func:`evaluate` then :func:`observe` of every world, in one call (serial at every batch
+    size: a parallel build lost to it on the shared 2-core machine)."""
     tab = table.shape[0] > 0
-    for w in nb.prange(state.shape[0]):
+    for w in range(state.shape[0]):
         if tab:
             _lookup(table, step, la_steps, ref, ref_la, w)
         _evaluate(w, state, crashed, nonfinite, ref, a, consts, step, ev)
         _observe(w, w, pos, vel, rot, gyro, psi, ref, ref_la, a, base_u, consts, obs)
-
-
-evaluate_observe = _jit(_clone(_evaluate_observe_impl, "evaluate_observe"))
-# the worlds shared out between threads (worlds are independent: the serial build's floats)
-evaluate_observe_parallel = jit(parallel=True)(_clone(_evaluate_observe_impl, "evaluate_observe_parallel"))
 
 
 # =============================================================================== one env-step, one call

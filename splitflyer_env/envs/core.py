@@ -703,10 +703,9 @@ class FlightTaskCore:
                 self._run_baseline(meas)
         else:
             table = self.table
-        kernel = K.evaluate_observe_parallel if self.rig._parallel else K.evaluate_observe
-        kernel(table, self.lookahead, self.ref, self.ref_la, self.sim.state, self._crashed(), self.nonfinite,
-               self.action, self.consts, self.step_count, self.ev, meas.position, meas.velocity, meas.rotation,
-               meas.gyro, meas.psi, self.base_u, self.obs)
+        K.evaluate_observe(table, self.lookahead, self.ref, self.ref_la, self.sim.state, self._crashed(),
+                           self.nonfinite, self.action, self.consts, self.step_count, self.ev, meas.position,
+                           meas.velocity, meas.rotation, meas.gyro, meas.psi, self.base_u, self.obs)
         self._ref_stale = False
 
     # ================================================================= info
