@@ -195,85 +195,78 @@ def mocap_measure(x, worlds, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, 
     (the floats of a world-first block, :func:`~splitflyer_env.task._rng.fill_row`). ``out_psi``
     (k,) receives board 0's fused psi of each sampled world.
     """
-    draw = streams.shape[0] > 0
-    flat = noise.reshape(noise.size)
+    L = pos_buf.shape[0]
     R = np.empty((3, 3))
     E = np.empty((3, 3))
+    draw = streams.shape[0] > 0
+    flat = noise.reshape(noise.size)
     for j in range(worlds.shape[0]):
-        _mocap_world(j, worlds[j], x, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel,
-                     fresh, out_pos, out_rot, out_xi, streams, out_psi, draw, flat, R, E)
-
-
-@_jit
-def _mocap_world(j, w, x, noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
-                 out_pos, out_rot, out_xi, streams, out_psi, draw, flat, R, E):
-    """World ``w``'s mocap sample into output row ``j`` (:func:`mocap_measure`); ``R``, ``E`` (3, 3) scratch."""
-    L = pos_buf.shape[0]
-    if draw:
-        fill_row(streams, w, flat, j * 6, 6)
-    heads[w] = (heads[w] + 1) % L
-    head = heads[w]
-    spw = sp[w]
-    old = (head - int(spw[SP_DELAY])) % L  # the slot written `delay` samples ago
-    _rot(x[w, 6], x[w, 7], x[w, 8], x[w, 9], R)
-    # attitude noise: R exp([a]x), a ~ N(0, att_std^2 I) (Rodrigues)
-    a0 = spw[SP_ATT_STD] * noise[j, 3]
-    a1 = spw[SP_ATT_STD] * noise[j, 4]
-    a2 = spw[SP_ATT_STD] * noise[j, 5]
-    th = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    if th > 0.0:
-        k0, k1, k2 = a0 / th, a1 / th, a2 / th
-        s, c = math.sin(th), 1.0 - math.cos(th)
-        E[0, 0] = 1.0 - c * (k1 * k1 + k2 * k2)
-        E[0, 1] = -s * k2 + c * k0 * k1
-        E[0, 2] = s * k1 + c * k0 * k2
-        E[1, 0] = s * k2 + c * k0 * k1
-        E[1, 1] = 1.0 - c * (k0 * k0 + k2 * k2)
-        E[1, 2] = -s * k0 + c * k1 * k2
-        E[2, 0] = -s * k1 + c * k0 * k2
-        E[2, 1] = s * k0 + c * k1 * k2
-        E[2, 2] = 1.0 - c * (k0 * k0 + k1 * k1)
-    else:
+        w = worlds[j]
+        if draw:
+            fill_row(streams, w, flat, j * 6, 6)
+        heads[w] = (heads[w] + 1) % L
+        head = heads[w]
+        spw = sp[w]
+        old = (head - int(spw[SP_DELAY])) % L  # the slot written `delay` samples ago
+        _rot(x[w, 6], x[w, 7], x[w, 8], x[w, 9], R)
+        # attitude noise: R exp([a]x), a ~ N(0, att_std^2 I) (Rodrigues)
+        a0 = spw[SP_ATT_STD] * noise[j, 3]
+        a1 = spw[SP_ATT_STD] * noise[j, 4]
+        a2 = spw[SP_ATT_STD] * noise[j, 5]
+        th = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        if th > 0.0:
+            k0, k1, k2 = a0 / th, a1 / th, a2 / th
+            s, c = math.sin(th), 1.0 - math.cos(th)
+            E[0, 0] = 1.0 - c * (k1 * k1 + k2 * k2)
+            E[0, 1] = -s * k2 + c * k0 * k1
+            E[0, 2] = s * k1 + c * k0 * k2
+            E[1, 0] = s * k2 + c * k0 * k1
+            E[1, 1] = 1.0 - c * (k0 * k0 + k2 * k2)
+            E[1, 2] = -s * k0 + c * k1 * k2
+            E[2, 0] = -s * k1 + c * k0 * k2
+            E[2, 1] = s * k0 + c * k1 * k2
+            E[2, 2] = 1.0 - c * (k0 * k0 + k1 * k1)
+        else:
+            for i in range(3):
+                for c in range(3):
+                    E[i, c] = 1.0 if i == c else 0.0
+        fill = fresh[w] != 0
         for i in range(3):
-            for c in range(3):
-                E[i, c] = 1.0 if i == c else 0.0
-    fill = fresh[w] != 0
-    for i in range(3):
-        pi = x[w, i] + spw[SP_POS_STD] * noise[j, i]
-        for slot in range(L):
-            if fill or slot == head:
-                pos_buf[slot, w, i] = pi
-        for c in range(3):
-            ric = R[i, 0] * E[0, c] + R[i, 1] * E[1, c] + R[i, 2] * E[2, c]
+            pi = x[w, i] + spw[SP_POS_STD] * noise[j, i]
             for slot in range(L):
                 if fill or slot == head:
-                    rot_buf[slot, w, i * 3 + c] = ric
-    if fill:
-        for slot in range(L):
-            for b in range(psi.shape[1]):
-                psi_hist[slot, w, b] = psi[w, b]
+                    pos_buf[slot, w, i] = pi
+            for c in range(3):
+                ric = R[i, 0] * E[0, c] + R[i, 1] * E[1, c] + R[i, 2] * E[2, c]
+                for slot in range(L):
+                    if fill or slot == head:
+                        rot_buf[slot, w, i * 3 + c] = ric
+        if fill:
+            for slot in range(L):
+                for b in range(psi.shape[1]):
+                    psi_hist[slot, w, b] = psi[w, b]
+            for i in range(3):
+                last_pos[w, i] = pos_buf[old, w, i]
+                vel[w, i] = 0.0
+            fresh[w] = 0
+        alpha = spw[SP_VEL_ALPHA]
         for i in range(3):
-            last_pos[w, i] = pos_buf[old, w, i]
-            vel[w, i] = 0.0
-        fresh[w] = 0
-    alpha = spw[SP_VEL_ALPHA]
-    for i in range(3):
-        mp = pos_buf[old, w, i]
-        vel[w, i] += alpha * ((mp - last_pos[w, i]) / spw[SP_DT_CONTROL] - vel[w, i])
-        last_pos[w, i] = mp
-        out_pos[j, i] = mp
-        for c in range(3):
-            out_rot[j, i, c] = rot_buf[old, w, i * 3 + c]
-    out_xi[j, 0] = -out_rot[j, 1, 2]  # xi from z_b ~ (xi_y, -xi_x, 1), see xi_from_rotation
-    out_xi[j, 1] = out_rot[j, 0, 2]
-    psi_mocap = math.atan2(rot_buf[old, w, 3], rot_buf[old, w, 0])
-    for b in range(psi.shape[1]):
-        psi_hist[head, w, b] = psi[w, b]
-        err = spw[SP_YAW_GAIN] * wrap_angle(psi_mocap + board_yaw[b] - psi_hist[old, w, b])
-        psi[w, b] = wrap_angle(psi[w, b] + err)
-        for slot in range(L):
-            psi_hist[slot, w, b] += err  # keep the history consistent with the correction
-    out_psi[j] = psi[w, 0]
+            mp = pos_buf[old, w, i]
+            vel[w, i] += alpha * ((mp - last_pos[w, i]) / spw[SP_DT_CONTROL] - vel[w, i])
+            last_pos[w, i] = mp
+            out_pos[j, i] = mp
+            for c in range(3):
+                out_rot[j, i, c] = rot_buf[old, w, i * 3 + c]
+        out_xi[j, 0] = -out_rot[j, 1, 2]  # xi from z_b ~ (xi_y, -xi_x, 1), see xi_from_rotation
+        out_xi[j, 1] = out_rot[j, 0, 2]
+        psi_mocap = math.atan2(rot_buf[old, w, 3], rot_buf[old, w, 0])
+        for b in range(psi.shape[1]):
+            psi_hist[head, w, b] = psi[w, b]
+            err = spw[SP_YAW_GAIN] * wrap_angle(psi_mocap + board_yaw[b] - psi_hist[old, w, b])
+            psi[w, b] = wrap_angle(psi[w, b] + err)
+            for slot in range(L):
+                psi_hist[slot, w, b] += err  # keep the history consistent with the correction
+        out_psi[j] = psi[w, 0]
 
 
 @_jit
