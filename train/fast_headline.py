@@ -167,17 +167,19 @@ def report(config: Path, runs: list[Path], ev: dict, command: str, episodes: int
 
 # how the recipe was chosen (single-seed pilots, seed 0, on the headline condition's evaluation episodes; the
 # pilots' numbers come from their checkpoints, not from this command)
-PILOTS = """How the recipe was chosen (single-seed pilots, training seed 0, checkpoints flown on this report's \
-headline condition and episodes, so the recipe choice saw these evaluation episodes): the headline config \
-(64 worlds x 64 steps, 1024-sample minibatches, 5 epochs, lr 3e-4) reached h-RMS 0.589 / 0.712 / 0.364 / 0.222 / 0.196 m \
-with success 0 / 45 / 75 / 95 / 85 % at 0.5 / 0.75 / 1.0 / 1.25 / 1.5 M env-steps (the target needs <= 0.211 m and >= 95 %: \
-not met by 1.5 M; its committed 3 M-step runs reach 0.090 m); 128 worlds x 32 steps, 2048-sample minibatches, 3 epochs \
-(1.9x the headline config's end-to-end env-steps/s, measured interleaved on the same machine) reached 0.337 / 0.257 m \
-with 95 / 100 % at 1.25 / 1.5 M with lr 1e-3, 0.403 / 0.366 m with lr 2e-3, 0.605 / 0.408 m with lr 1e-3 and \
-log_std_init -1.5: fewer gradient steps per env-step cost env-steps to the target (at 1.5 M the kept recipe's \
-h-RMS is above the headline recipe's), which its 1.9x rate buys back; lr 1e-3 and 2 M env-steps were kept. On this \
-machine in a quiet minute (load 2.5) the kept recipe ran at 41.7 k env-steps/s end to end (`train.throughput.measure`'s \
-loop), i.e. 2 M env-steps in ~48 s plus ~5 s of start-up; the same minute's later runs under load 4.3 gave 15.8 k."""
+PILOTS = """How the recipe was chosen (so the recipe choice saw these evaluation episodes): single-seed pilots \
+(training seed 0, checkpoints flown on this report's headline condition and episodes) and two 3-seed sweeps. The \
+headline config (64 worlds x 64 steps, 1024-sample minibatches, 5 epochs, lr 3e-4) reached h-RMS 0.589 / 0.712 / \
+0.364 / 0.222 / 0.196 m with success 0 / 45 / 75 / 95 / 85 % at 0.5 / 0.75 / 1.0 / 1.25 / 1.5 M env-steps (the target \
+needs <= 0.211 m and >= 95 %: not met by 1.5 M; its committed 3 M-step runs reach 0.090 m). 128 worlds x 32 steps with \
+2048-sample minibatches and 3 epochs (6 gradient steps an update; 1.9x the headline config's end-to-end env-steps/s, \
+interleaved on the same machine) reached 0.337 / 0.257 m with 95 / 100 % at 1.25 / 1.5 M with lr 1e-3 (0.403 / 0.366 m \
+with lr 2e-3, 0.605 / 0.408 m with lr 1e-3 and log_std_init -1.5); at 2 M env-steps and lr 1e-3 it met the target on 2 of \
+5 seeds (0.236 / 0.193 / 0.183 / 0.359 / 0.270 m, pooled 0.250 m: not met; that sweep is in this file's git history). \
+With 5 epochs at 5e-4 (this config) the same seeds 0-2 gave 0.148 / 0.301 / 0.105 m (pooled 0.159 m): kept. Fewer \
+gradient steps per env-step cost env-steps to the target; the kept recipe spends half the headline's gradient steps per \
+env-step. In a quiet minute (load 2.5) 3 epochs ran at 41.7 k env-steps/s end to end (`train.throughput.measure`'s loop, \
+one measurement), under load 4.3 at 15.8 k."""
 
 
 def main(argv: list[str] | None = None) -> Path:
