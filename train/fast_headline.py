@@ -178,8 +178,10 @@ with lr 2e-3, 0.605 / 0.408 m with lr 1e-3 and log_std_init -1.5); at 2 M env-st
 5 seeds (0.236 / 0.193 / 0.183 / 0.359 / 0.270 m, pooled 0.250 m: not met; that sweep is in this file's git history). \
 With 5 epochs at 5e-4 (this config) the same seeds 0-2 gave 0.148 / 0.301 / 0.105 m (pooled 0.159 m): kept. Fewer \
 gradient steps per env-step cost env-steps to the target; the kept recipe spends half the headline's gradient steps per \
-env-step. In a quiet minute (load 2.5) 3 epochs ran at 41.7 k env-steps/s end to end (`train.throughput.measure`'s loop, \
-one measurement), under load 4.3 at 15.8 k."""
+env-step. End to end (`train.throughput.measure`'s loop, fresh processes interleaved, best of 3, load 3.5) the headline \
+config ran at 13.8 k env-steps/s, this recipe at 16.2 k (1.2x), the 3-epoch one at 29.4 k (2.1x); in one quiet minute \
+(load 2.5) the 3-epoch one reached 41.7 k. So this recipe needs ~2/3 of the headline's env-steps at 1.2x its rate: \
+~1.8x less training wall-clock, not the 3.5x+ that 60 s needs."""
 
 
 def main(argv: list[str] | None = None) -> Path:
