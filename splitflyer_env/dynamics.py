@@ -706,6 +706,35 @@ def _soa_rates_from_momentum(S, dst, c, src, L):
         S[(dst + 12) * _B + j] = S[(J + 6) * _B + j] * kx + S[(J + 7) * _B + j] * ky + S[(J + 8) * _B + j] * kz
 
 
+# The rotor-effect passes of step_block as functions of their own (each compiled once, not inlined at
+# every use: that tripled step_block's compile time), each with its rows as constants.
+@_jit
+def _soa_speeds_x(S, nr, L, f0, rotors):
+    _soa_speeds(S, _R_X, nr, L, f0, rotors)
+
+
+@_jit
+def _soa_speeds_t(S, nr, L, f0, rotors):
+    _soa_speeds(S, _R_T, nr, L, f0, rotors)
+
+
+@_jit
+def _soa_speeds_new(S, nr, L, f0, rotors):
+    _soa_speeds(S, _R_NEW, nr, L, f0, rotors)
+
+
+@_jit
+def _soa_rates_stage(S, c, L):
+    """The stage state's rates from its momentum (rows _R_T; k in rows _R_D)."""
+    _soa_rates_from_momentum(S, _R_T, c, _R_D, L)
+
+
+@_jit
+def _soa_rates_step(S, c, L):
+    """The step's rates from its momentum (rows _R_NEW; k1 + 2 k2 + 2 k3 + k4 in rows _R_ACC)."""
+    _soa_rates_from_momentum(S, _R_NEW, c, _R_ACC, L)
+
+
 @_jit
 def _soa_deriv(S, L, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, contact, k_c, b_c, mu, v_eps, reach,
                speed_drag, rotors, asym):
@@ -937,7 +966,7 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         for k in range(nf):
             S[_R_T * _B + k] = S[_R_X * _B + k]
         if speeds:
-            _soa_speeds(S, _R_X, nr, L, f0, rotors)
+            _soa_speeds_x(S, nr, L, f0, rotors)
         if rotors:
             I = _R_P + WP_I
             for j in range(L):
@@ -967,9 +996,9 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
                     S[_R_ACC * _B + k] = S[_R_ACC * _B + k] + 2.0 * d
                     S[_R_T * _B + k] = S[_R_X * _B + k] + hs * d
             if speeds:
-                _soa_speeds(S, _R_T, nr, L, f0, rotors)
+                _soa_speeds_t(S, nr, L, f0, rotors)
             if rotors:
-                _soa_rates_from_momentum(S, _R_T, hs, _R_D, L)
+                _soa_rates_stage(S, hs, L)
         # the step's result, and whether it is finite and sane (splitflyer_env.limits), per lane;
         # rows _R_T hold v - v, 0 for a finite v and NaN else
         for k in range(nf):
@@ -981,8 +1010,8 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         if rotors:
             # the rates of the step's momentum at the step's rotor speeds (a lane already non-finite is
             # dead whatever they are, as step_world skips them then)
-            _soa_speeds(S, _R_NEW, nr, L, f0, rotors)
-            _soa_rates_from_momentum(S, _R_NEW, c6, _R_ACC, L)
+            _soa_speeds_new(S, nr, L, f0, rotors)
+            _soa_rates_step(S, c6, L)
             for r in range(10, 13):
                 for j in range(L):
                     v = S[(_R_NEW + r) * _B + j]
