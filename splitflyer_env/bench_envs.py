@@ -72,8 +72,11 @@ def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), 
     * ``sensors``: the rig's measurement (mocap delay line, filter, gyro);
     * ``task``: :meth:`FlightTaskCore.evaluate_sense`, i.e. the measurement, the baseline's ground
       tick (residual types), reference, reward terms and the observation, less ``sensors``;
-    * ``shell``: ``env.step`` (the whole step through the Gymnasium shell) less the control period
-      and the evaluation: validation, info dicts, copies.
+    * ``engine step``: :meth:`FlightTaskCore.act_evaluate_sense`, what ``env.step`` runs inside the
+      shell: the control period and the evaluation, in one compiled call where the env allows it
+      (so it can cost less than the two parts above timed apart);
+    * ``shell``: ``env.step`` (the whole step through the Gymnasium shell) less the engine step:
+      validation, info dicts, copies, autoreset.
 
     The derived parts (firmware, task, shell) are differences of best-of timings, so on a busy
     machine they can come out slightly negative."""
@@ -102,6 +105,7 @@ def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), 
                 "control period": rate(lambda core=core, act=act: core.act(act)),
                 "sensors": rate(lambda core=core: core.rig.measure()),
                 "evaluation": rate(lambda core=core: core.evaluate_sense()),
+                "engine step": rate(lambda core=core, act=act: core.act_evaluate_sense(act)),
                 "env.step": rate(lambda env=env, act=act: env.step(act)),
             }
             out += part_rows(f"part {name} {action_type} N={n}", parts)
@@ -111,14 +115,18 @@ def bench_step_parts(repeats: int = 5, min_time: float = 0.3, worlds=(1, 1024), 
 
 def part_rows(tag: str, parts: dict) -> list[tuple[str, float]]:
     """The rows of :func:`bench_step_parts` from its timed ``parts`` (us per env-step): physics,
-    firmware, sensors, task, shell, then the two measured totals."""
-    return [(f"{tag} physics us/env-step", parts["physics"]),
+    firmware, sensors, task, shell, then the measured totals. The shell is ``env.step`` less the
+    ``engine step`` where that was timed, else less the control period and the evaluation."""
+    inner = parts["engine step"] if "engine step" in parts else parts["control period"] + parts["evaluation"]
+    rows = [(f"{tag} physics us/env-step", parts["physics"]),
             (f"{tag} firmware (control period less physics) us/env-step", parts["control period"] - parts["physics"]),
             (f"{tag} sensors us/env-step", parts["sensors"]),
             (f"{tag} task (+ ground tick) us/env-step", parts["evaluation"] - parts["sensors"]),
-            (f"{tag} shell us/env-step", parts["env.step"] - parts["control period"] - parts["evaluation"]),
-            (f"{tag} control period (physics + firmware) us/env-step", parts["control period"]),
-            (f"{tag} env.step us/env-step", parts["env.step"])]
+            (f"{tag} shell us/env-step", parts["env.step"] - inner),
+            (f"{tag} control period (physics + firmware) us/env-step", parts["control period"])]
+    if "engine step" in parts:
+        rows.append((f"{tag} engine step (control period + evaluation, one call) us/env-step", parts["engine step"]))
+    return rows + [(f"{tag} env.step us/env-step", parts["env.step"])]
 
 
 def main(argv=None) -> None:
