@@ -28,6 +28,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="base seed of all scenarios")
     ap.add_argument("--out", default=os.path.join(HERE, "reports"), help="output directory")
     args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)  # the multi-agent figures are written before the report
     cmd = "python -m baselines.reproduce_paper" + (" --short" if args.short else "") + (
         f" --seed {args.seed}" if args.seed else "")
     t0 = time.perf_counter()
