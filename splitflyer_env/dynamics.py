@@ -908,6 +908,14 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     nr = ns - STATE_DIM
     dt = gp[GP_DT]
     # lanes: the worlds off the platform; the others are stepped alone (their platform sub-steps)
+    nl = 0
+    for m in range(nw):
+        nl += plat[ws[m], PL_ON] <= 0.0
+    if nl < SOA_MIN_LANES or not soa_supported(gp) or (nr != 2 and nr != 4):  # (a few cost less one by one)
+        for m in range(nw):  # (no allocation on this path: a single env steps one world here)
+            w = ws[m]
+            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+        return
     lane = np.empty(L, dtype=np.int64)
     nl = 0
     for m in range(nw):
@@ -917,10 +925,6 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         else:
             lane[nl] = w
             nl += 1
-    if nl < SOA_MIN_LANES or not soa_supported(gp) or (nr != 2 and nr != 4):  # (a few cost less one by one)
-        for j in range(nl):
-            step_world(lane[j], x[lane[j]], u[lane[j]], n_steps, wp, gp, feet, ext, plat, diag, status)
-        return
     for j in range(nl, L):
         lane[j] = lane[0]  # padding lanes repeat lane 0; their results are discarded
     np_ = WP_ROTORS + 4 * nr
@@ -1134,7 +1138,7 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
         return -1
     n = x.shape[0]
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE)
+        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
         ws = np.empty(BLOCK, dtype=np.int64)
         nw = 0
         for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):

@@ -21,6 +21,7 @@ from .dynamics import (
     DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_MIN_LANES,
     SOA_SIZE,
     STATUS_OK,
     _clone,
@@ -68,7 +69,7 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
     # together (dynamics.step_block: each world's floats are step_world's, so the order is the same
     # per world as one world at a time)
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE)
+        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
         ws = np.empty(BLOCK, dtype=np.int64)
         nw = 0
         for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):

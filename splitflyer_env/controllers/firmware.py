@@ -47,6 +47,7 @@ from ..dynamics import (
     DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_MIN_LANES,
     SOA_SIZE,
     STATUS_NONFINITE,
     STATUS_OK,
@@ -614,7 +615,7 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
     # worlds in blocks of BLOCK: each tick runs every live world's boards, then the block's physics
     # together (dynamics.step_block gives each world step_world's floats)
     for blk in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE)
+        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
         ws = np.empty(BLOCK, dtype=np.int64)
         tmp = np.empty(4)
         nw = 0
