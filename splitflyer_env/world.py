@@ -45,7 +45,7 @@ from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM
 from .params import AIR_DENSITY, QuadParams, RateConfig
 from .rig import FlightRig, Measurement
-from .sensors import SP_DELAY, SensorParams
+from .sensors import SP_DELAY, SensorParams, mocap_measure
 from .sim import NonFiniteStateError, quat_to_rot
 from .split import split_quad_state
 
@@ -71,7 +71,9 @@ class SplitFlyerWorld:
     ``modules`` the two rigs.
     """
 
-    _STATE_CONSTANTS = ("_dw_out",)  # scratch of the downwash kernel (written whole before it is read)
+    # scratch of the downwash kernel and of the compiled measure (written whole before it is read), and the
+    # measure kernel's argument tuples (the rigs' and the world's own arrays, never rebound)
+    _STATE_CONSTANTS = ("_dw_out", "_ms_scratch", "_ms_all", "_ms_sel", "_ms_quad", "_ms_modules", "_ms_out")
 
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
@@ -109,19 +111,47 @@ class SplitFlyerWorld:
         self.attachment_velocity = np.zeros((R, 3))
         self.split_time = np.full(R, np.nan)  # s of simulated time at the split (NaN: not split)
         M = N_MODULES * R
-        self._meas_buf = dict(qp=np.zeros((R, 3)), qv=np.zeros((R, 3)), qr=np.zeros((R, 3, 3)), qg=np.zeros((R, 2, 3)),
-                              qs=np.zeros((R, 2)), mp=np.zeros((M, 3)), mv=np.zeros((M, 3)), mr=np.zeros((M, 3, 3)),
-                              mg=np.zeros((M, 1, 3)), ms=np.zeros((M, 1)))
+        # each rig's last sample of every body (rows not sampled keep theirs), one row per body:
+        # position 3, velocity 3, rotation 9, every board's gyro (3 each) and fused yaw (QB_* / MB_*)
+        self._qbuf = np.zeros((R, QB_SIZE))
+        self._mbuf = np.zeros((M, MB_SIZE))
         psi = np.zeros((R, N_MODULES))
         self._views = Measurement(np.zeros((R, N_MODULES, 3)), np.zeros((R, N_MODULES, 3)),
                                   np.zeros((R, N_MODULES, 3, 3)), np.zeros((R, N_MODULES, 2)),
                                   np.zeros((R, N_MODULES, 3)), psi, psi)
+        self._build_measure()
         self._sync_active()
+
+    def _build_measure(self) -> None:
+        """The compiled measure's arguments (:func:`measure_views`): each rig's sensor arrays in
+        :func:`~splitflyer_env.sensors.mocap_measure`'s order, the scratch rows and the outputs.
+        Only for rigs whose per-world streams the kernel can draw from itself (the envs' rigs);
+        otherwise (None) :meth:`measure` samples through :meth:`FlightRig.measure`."""
+        R, M = self.num_robots, N_MODULES * self.num_robots
+        self._ms_quad = self._ms_modules = None
+        v = self._views
+        self._ms_scratch = (np.zeros(M, dtype=np.int64), np.zeros(M, dtype=np.uint8), np.zeros((M, 6)), np.zeros((M, 3)), np.zeros((M, 3, 3)),
+                            np.zeros((M, 2)), np.zeros(M))
+        self._ms_all = np.ones(R, dtype=np.uint8)  # every robot selected
+        self._ms_sel = np.zeros(R, dtype=np.uint8)  # the robots of measure(robots)
+        self._ms_out = (self._qbuf, self._mbuf, self.module_rot, v.position, v.velocity, v.rotation, v.xi, v.gyro, v.psi)
+        rigs = []
+        for rig in (self.quad, self.modules):
+            if rig._onboard_att or not rig._per_world:
+                return
+            rigs.append((rig.sim.state, rig._sp, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig._psi,
+                         rig.board_yaw, rig._last_pos, rig._vel, rig._fresh, rig._gyro, rig.rng.state))
+        self._ms_quad, self._ms_modules = rigs
 
     # ----------------------------------------------------------------- bookkeeping
     def _sync_active(self) -> None:
         self.quad.sim.active[:] = self.docked
         self.modules.sim.active[:] = (~self.docked[:, None] & self.module_alive).reshape(-1)
+        # which rigs step and whether attachments may fall, as plain flags (a numpy reduction on a few
+        # elements costs more than the rest of a one-robot step's bookkeeping)
+        self._quad_on = bool(self.docked.any())
+        self._modules_on = bool(self.modules.sim.active.any())
+        self._all_docked = bool(self.docked.all())
 
     @staticmethod
     def rows(robots) -> np.ndarray:
@@ -421,7 +451,7 @@ class SplitFlyerWorld:
     # ----------------------------------------------------------------- stepping
     def _fall_attachment(self) -> None:
         """Advance the free-falling attachments of split robots by one control period."""
-        if self.docked.all():
+        if self._all_docked:
             return
         falling = ~self.docked & (self.attachment_position[:, 2] > 0.0)
         if not np.any(falling):
@@ -436,22 +466,24 @@ class SplitFlyerWorld:
         v[landed] = 0.0
         self.attachment_position[falling], self.attachment_velocity[falling] = p, v
 
-    def _run(self, quad_call, module_call) -> np.ndarray:
-        """Run each rig's control period if any of its rows is active; (R, 2) non-finite flags."""
+    def _run(self, quad_call, quad_args: tuple, module_call, module_args: tuple) -> np.ndarray:
+        """Run each rig's control period (``quad_call(*quad_args)``, ``module_call(*module_args)``) if
+        any of its rows is active; (R, 2) non-finite flags."""
         bad = np.zeros((self.num_robots, N_MODULES), dtype=bool)
         if self.downwash:
             self._apply_downwash()
-        if self.quad.sim.active.any():
+        if self._quad_on:
             try:
-                quad_call()
+                quad_call(*quad_args)
             except NonFiniteStateError as err:
                 bad[err.worlds] = True
-        if self.modules.sim.active.any():
+        if self._modules_on:
             try:
-                module_call()
+                module_call(*module_args)
             except NonFiniteStateError as err:
                 bad.reshape(-1)[err.worlds] = True
-        self._fall_attachment()
+        if not self._all_docked:
+            self._fall_attachment()
         return bad
 
     def step_motors(self, motor_cmd) -> np.ndarray:
@@ -460,10 +492,11 @@ class SplitFlyerWorld:
         Docked robots: module k drives quad motors 2k, 2k + 1. Returns (R, 2) non-finite flags.
         """
         u = np.ascontiguousarray(motor_cmd, dtype=float)
-        if u.shape != (self.num_robots, N_MODULES, 2):
-            raise ValueError(f"motor_cmd must have shape {(self.num_robots, N_MODULES, 2)}, got {u.shape}")
-        return self._run(lambda: self.quad.step_motors(u.reshape(-1, 4)),
-                         lambda: self.modules.step_motors(u.reshape(-1, 2)))
+        R = self.num_robots
+        if u.shape != (R, N_MODULES, 2):
+            raise ValueError(f"motor_cmd must have shape {(R, N_MODULES, 2)}, got {u.shape}")
+        return self._run(self.quad.step_motors, (u.reshape(R, 4),), self.modules.step_motors,
+                         (u.reshape(N_MODULES * R, 2),))
 
     def step_split_thrust_torque(self, motor_cmd, total_thrust, tau_d) -> np.ndarray:
         """Docked robots: motor commands (R, 2, 2); split modules: the paper's ground-station
@@ -471,23 +504,22 @@ class SplitFlyerWorld:
         motor thrusts on board at every tick from the module's own psi."""
         u = np.ascontiguousarray(motor_cmd, dtype=float)
         R = self.num_robots
-        return self._run(lambda: self.quad.step_motors(u.reshape(R, 4)),
-                         lambda: self.modules.step_thrust_torque(np.reshape(total_thrust, -1),
-                                                                 np.reshape(tau_d, (-1, 2))))
+        return self._run(self.quad.step_motors, (u.reshape(R, 4),), self.modules.step_thrust_torque,
+                         (np.reshape(total_thrust, -1), np.reshape(tau_d, (-1, 2))))
 
     def step_onboard(self, quad_law, module_law) -> np.ndarray:
         """On-board laws at every tick: ``quad_law(gyro (R, 2, 3), psi (R, 2)) -> (R, 4)`` for the
         docked bodies (gyro in the quad frame, each board's yaw of its own module) and
         ``module_law(gyro (2R, 1, 3), psi (2R, 1)) -> (2R, 2)`` for the module bodies."""
-        return self._run(lambda: self.quad.step_onboard(quad_law), lambda: self.modules.step_onboard(module_law))
+        return self._run(self.quad.step_onboard, (quad_law,), self.modules.step_onboard, (module_law,))
 
     def step_compiled(self, period, quad_args: tuple, module_args: tuple) -> np.ndarray:
         """A compiled on-board law at every tick (no Python per tick): ``period`` (see
         :meth:`FlightRig.step_compiled`) on the docked bodies with ``quad_args`` and on the module
         bodies with ``module_args`` (module k of robot r is module-rig row ``2 r + k``). Returns
         (R, 2) non-finite flags."""
-        return self._run(lambda: self.quad.step_compiled(period, *quad_args),
-                         lambda: self.modules.step_compiled(period, *module_args))
+        return self._run(self.quad.step_compiled, (period, *quad_args), self.modules.step_compiled,
+                         (period, *module_args))
 
     # ----------------------------------------------------------------- sensing
     def measure(self, robots=None) -> Measurement:
@@ -497,24 +529,25 @@ class SplitFlyerWorld:
         frame) and fused yaw. Only bodies being simulated are sampled; with ``robots`` only those
         robots' bodies (e.g. robots just reset). Rows not sampled keep their last values.
         The arrays are the world's own buffers (overwritten by the next call)."""
-        R = self.num_robots
         if robots is None:
-            qsel = self.docked
-            msel = self.modules.sim.active != 0
+            sel = self._ms_all
         else:
-            sel = np.zeros(R, dtype=bool)
-            sel[self._idx(robots)] = True
-            qsel = self.docked & sel
-            msel = (self.modules.sim.active != 0) & np.repeat(sel, N_MODULES)
-        b = self._meas_buf
-        _sample(self.quad, qsel, b, ("qp", "qv", "qr", "qg", "qs"))
-        _sample(self.modules, msel, b, ("mp", "mv", "mr", "mg", "ms"))
+            sel = self._ms_sel
+            sel[:] = 0
+            sel[self._idx(robots)] = 1
+        q, m = self._ms_quad, self._ms_modules
+        # one compiled call where both rigs' kernels may draw their noise from the per-world streams
+        # (the floats FlightRig.measure draws; inside a reset's resetting() block they may not)
+        if q is not None and self.quad.rng.streams() is not None and self.modules.rng.streams() is not None:
+            measure_views(sel, self.docked, self.modules.sim.active, *q, *m, *self._ms_scratch, *self._ms_out)
+            return self._views
+        qsel = self.docked & (sel != 0)
+        msel = (self.modules.sim.active != 0) & np.repeat(sel != 0, N_MODULES)
+        _sample(self.quad, qsel, self._qbuf)
+        _sample(self.modules, msel, self._mbuf)
         v = self._views
-        module_views(self.docked.view(np.uint8), msel.view(np.uint8), b["qp"], b["qv"], b["qr"], b["qg"], b["qs"],
-                     b["mp"], b["mv"], b["mr"], b["mg"], b["ms"], self.module_rot, v.position, v.velocity,
-                     v.rotation, v.gyro, v.psi)
-        v.xi[..., 0] = -v.rotation[..., 1, 2]
-        v.xi[..., 1] = v.rotation[..., 0, 2]
+        module_views(self.docked, msel, self._qbuf, self._mbuf, self.module_rot, v.position, v.velocity, v.rotation,
+                     v.xi, v.gyro, v.psi)
         return v
 
     # ----------------------------------------------------------------- true state
@@ -574,55 +607,123 @@ class SplitFlyerWorld:
         return hit
 
 
+# the rigs' last samples, one row per body (SplitFlyerWorld._qbuf / _mbuf): position, velocity,
+# rotation (row-major), every board's gyro and fused yaw (the quadcopter's two boards, a module's one)
+QB_POS, QB_VEL, QB_ROT, QB_GYRO, QB_PSI, QB_SIZE = 0, 3, 6, 15, 21, 23
+MB_POS, MB_VEL, MB_ROT, MB_GYRO, MB_PSI, MB_SIZE = 0, 3, 6, 15, 18, 19
+
+
 @_jit
-def module_views(docked, active_m, q_pos, q_vel, q_rot, q_gyro, q_psi, m_pos, m_vel, m_rot, m_gyro, m_psi,
-                 module_rot, pos, vel, rot, gyro, psi):
-    """Each module's view (R, 2, ...) from the two rigs' full-size measurement arrays: docked, the
-    quadcopter's mocap with the module's own frame (R rot_k), its own board's gyro in the module
-    frame (g @ rot_k) and its fused yaw; split, its own body's."""
+def module_views(docked, active_m, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi):
+    """Each module's view (R, 2, ...) from the two rigs' last samples (``qbuf`` (R, QB_SIZE),
+    ``mbuf`` (2R, MB_SIZE)): docked, the quadcopter's mocap with the module's own frame (R rot_k),
+    its own board's gyro in the module frame (g @ rot_k) and its fused yaw; split, its own body's
+    where ``active_m`` (module rows sampled; the others keep their views). ``xi`` of every view from
+    its rotation (-R[1, 2], R[0, 2])."""
     R = docked.shape[0]
     for r in range(R):
         for k in range(2):
             if docked[r] != 0:
                 for i in range(3):
-                    pos[r, k, i] = q_pos[r, i]
-                    vel[r, k, i] = q_vel[r, i]
+                    pos[r, k, i] = qbuf[r, QB_POS + i]
+                    vel[r, k, i] = qbuf[r, QB_VEL + i]
                     for c in range(3):
                         s = 0.0
                         for j in range(3):
-                            s += q_rot[r, i, j] * module_rot[k, j, c]
+                            s += qbuf[r, QB_ROT + 3 * i + j] * module_rot[k, j, c]
                         rot[r, k, i, c] = s
                     s = 0.0
                     for j in range(3):
-                        s += q_gyro[r, k, j] * module_rot[k, j, i]
+                        s += qbuf[r, QB_GYRO + 3 * k + j] * module_rot[k, j, i]
                     gyro[r, k, i] = s
-                psi[r, k] = q_psi[r, k]
+                psi[r, k] = qbuf[r, QB_PSI + k]
             else:
                 row = 2 * r + k
-                if active_m[row] == 0:
-                    continue
-                for i in range(3):
-                    pos[r, k, i] = m_pos[row, i]
-                    vel[r, k, i] = m_vel[row, i]
-                    gyro[r, k, i] = m_gyro[row, 0, i]
-                    for c in range(3):
-                        rot[r, k, i, c] = m_rot[row, i, c]
-                psi[r, k] = m_psi[row, 0]
+                if active_m[row] != 0:
+                    for i in range(3):
+                        pos[r, k, i] = mbuf[row, MB_POS + i]
+                        vel[r, k, i] = mbuf[row, MB_VEL + i]
+                        gyro[r, k, i] = mbuf[row, MB_GYRO + i]
+                        for c in range(3):
+                            rot[r, k, i, c] = mbuf[row, MB_ROT + 3 * i + c]
+                    psi[r, k] = mbuf[row, MB_PSI]
+            xi[r, k, 0] = -rot[r, k, 1, 2]
+            xi[r, k, 1] = rot[r, k, 0, 2]
 
 
+@_jit
+def _sample_rows(rows, n, x, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh, gyro, streams,
+                 noise, o_pos, o_rot, o_xi, o_psi, buf, b_pos, b_vel, b_rot, b_gyro, b_psi):
+    """The mocap sample of bodies ``rows[:n]`` of one rig (:func:`~splitflyer_env.sensors.mocap_measure`,
+    each body drawing its noise from its own stream), kept in ``buf`` (one row per body, the
+    columns at ``b_*``) with the body's velocity estimate, boards' gyros and fused yaws after it."""
+    if n == 0:
+        return
+    mocap_measure(x, rows[:n], noise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
+                  o_pos, o_rot, o_xi, streams, o_psi)
+    n_imu = psi.shape[1]
+    for j in range(n):
+        w = rows[j]
+        for i in range(3):
+            buf[w, b_pos + i] = o_pos[j, i]
+            buf[w, b_vel + i] = vel[w, i]
+            for c in range(3):
+                buf[w, b_rot + 3 * i + c] = o_rot[j, i, c]
+        for b in range(n_imu):
+            for i in range(3):
+                buf[w, b_gyro + 3 * b + i] = gyro[w, b, i]
+            buf[w, b_psi + b] = psi[w, b]
 
-def _sample(rig: FlightRig, sel: np.ndarray, buf: dict, keys: tuple) -> None:
-    """Take ``rig``'s mocap sample of the rows ``sel`` (mask) into ``buf[keys]`` (position,
-    velocity, rotation, gyro, psi_boards); rows not selected keep their values."""
+
+@_jit
+def measure_views(sel, docked, active_m,
+                  qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw, q_last_pos, q_vel, q_fresh,
+                  q_gyro, q_streams,
+                  mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel, m_fresh,
+                  m_gyro, m_streams,
+                  rows, msel, noise, o_pos, o_rot, o_xi, o_psi,
+                  qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi):
+    """:meth:`SplitFlyerWorld.measure` in one call: the docked bodies of the robots ``sel`` (R,)
+    and the simulated modules (``active_m`` (2R,)) of those robots sampled, each rig drawing from
+    its per-world streams, their samples kept (``qbuf``, ``mbuf``), then every module's view
+    (:func:`module_views`). ``rows`` ... ``o_psi``: scratch of 2R rows (``msel``: the module rows sampled)."""
+    R = docked.shape[0]
+    n = 0
+    for r in range(R):
+        if docked[r] and sel[r] != 0:
+            rows[n] = r
+            n += 1
+    _sample_rows(rows, n, qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw, q_last_pos, q_vel,
+                 q_fresh, q_gyro, q_streams, noise, o_pos, o_rot, o_xi, o_psi, qbuf, QB_POS, QB_VEL, QB_ROT, QB_GYRO,
+                 QB_PSI)
+    n = 0
+    for w in range(2 * R):
+        on = active_m[w] != 0 and sel[w // 2] != 0
+        msel[w] = on
+        if on:
+            rows[n] = w
+            n += 1
+    _sample_rows(rows, n, mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel,
+                 m_fresh, m_gyro, m_streams, noise, o_pos, o_rot, o_xi, o_psi, mbuf, MB_POS, MB_VEL, MB_ROT, MB_GYRO,
+                 MB_PSI)
+    module_views(docked, msel, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi)
+
+
+def _sample(rig: FlightRig, sel: np.ndarray, buf: np.ndarray) -> None:
+    """Take ``rig``'s mocap sample of the rows ``sel`` (mask) through :meth:`FlightRig.measure`
+    into ``buf`` (``_qbuf`` / ``_mbuf`` layout); rows not selected keep their values."""
     if not sel.any():
         return
     rows = None if sel.all() else np.flatnonzero(sel)
     m = rig.measure(rows)
-    for key, value in zip(keys, (m.position, m.velocity, m.rotation, m.gyro, m.psi_boards)):
-        if rows is None:
-            buf[key] = value
-        else:
-            buf[key][rows] = value
+    n = m.position.shape[0]
+    b = slice(None) if rows is None else rows
+    n_imu = rig.n_imu
+    buf[b, 0:3] = m.position
+    buf[b, 3:6] = m.velocity
+    buf[b, 6:15] = m.rotation.reshape(n, 9)
+    buf[b, 15:15 + 3 * n_imu] = m.gyro.reshape(n, 3 * n_imu)
+    buf[b, 15 + 3 * n_imu:15 + 4 * n_imu] = m.psi_boards
 
 
 def rest_height(params) -> float:
