@@ -576,7 +576,11 @@ _R_ALIVE = _R_NEW + NS_MAX  # 1: stepping; 0: turned non-finite this call (froze
 _R_OK = _R_ALIVE + 1  # 1: this step's result is finite and sane
 _R_NEAR = _R_OK + 1  # 1: this step's result is within reach of the ground
 _R_QN = _R_NEAR + 1  # the norm of this step's quaternion
-SOA_ROWS = _R_QN + 1
+_R_IMP = _R_QN + 1  # the largest impact speed of this call, per lane
+FEET_MAX = 4  # contact feet a block models (more: its worlds are stepped one by one)
+_R_VF = _R_IMP + 1  # downward foot speeds at the start of the step, FEET_MAX rows (lane j: floats j * FEET_MAX ..)
+_R_XO = _R_VF + FEET_MAX  # one lane's state (NS_MAX floats) and rotation (9 floats), for the near-ground code
+SOA_ROWS = _R_XO + (NS_MAX + 9 + BLOCK - 1) // BLOCK
 SOA_SIZE = SOA_ROWS * BLOCK
 _B = BLOCK
 
@@ -890,43 +894,71 @@ def _soa_deriv(S, L, nr, n_feet, feet, mass_g, ge, cheeseman, prop_r, ge_zmin, c
 
 
 @_jit
-def soa_supported(gp):
-    """Whether the block path models ``gp``'s physics (every PhysicsModel effect; kept as the one switch)."""
-    return True
+def block_scratch(n):
+    """A block's scratch for a batch of ``n`` worlds: ``S`` (SOA_SIZE,), and ``ws``, ``lane``,
+    ``on_lane`` (BLOCK,) int64, as views of one array (where no block of ``n`` worlds can have
+    lanes, only ``ws``: a single env allocates two small arrays per call)."""
+    lanes = n >= SOA_MIN_LANES
+    S = np.empty(SOA_SIZE if lanes else 1)
+    idx = np.empty(3 * BLOCK if lanes else BLOCK, dtype=np.int64)
+    return S, idx[:BLOCK], idx[BLOCK:2 * BLOCK], idx[2 * BLOCK:]
 
 
 @_jit
-def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
-    """:func:`step_world` for each of the worlds ``ws[:nw]`` (nw <= BLOCK; ``S``: (SOA_SIZE,) scratch).
+def block_worlds(b, n, active, status, diag, ws):
+    """The active worlds of block ``b`` (worlds ``b * BLOCK`` .. of ``n``) into ``ws``; returns their
+    number. Every world of the block starts the call with ``STATUS_OK`` and no impact."""
+    nw = 0
+    for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
+        status[w] = STATUS_OK
+        diag[w, DG_IMPACT] = 0.0
+        if active[w] != 0:
+            ws[nw] = w
+            nw += 1
+    return nw
 
-    The worlds off their launch platform are stepped together, vectorised across them, when there
-    are at least ``SOA_MIN_LANES`` of them; every other world is handed to :func:`step_world`.
-    Either way each world gets the same floats.
-    """
-    L = BLOCK
-    ns = x.shape[1]
-    nr = ns - STATE_DIM
-    dt = gp[GP_DT]
-    # lanes: the worlds off the platform; the others are stepped alone (their platform sub-steps)
+
+@_jit
+def block_lanes(ws, nw, x, feet, plat, lane, on_lane):
+    """Which of the worlds ``ws[:nw]`` a block steps together: those off their launch platform, in
+    ``ws``'s order, into ``lane`` (padded to BLOCK with the first one's world: padding lanes are
+    stepped and discarded); ``on_lane[m]`` = 1 for those. Returns their number, or 0 where the
+    block steps every world alone (fewer than ``SOA_MIN_LANES`` of them, or a body the block does
+    not model: a rotor count other than 2 and 4, more than ``FEET_MAX`` feet). A world launched
+    later stays off the lanes: either way it gets step_world's floats. ``lane`` and ``on_lane``
+    empty (:func:`block_scratch` of a batch too small for lanes): 0, nothing written."""
+    if lane.shape[0] < BLOCK:
+        return 0
+    nr = x.shape[1] - STATE_DIM
     nl = 0
     for m in range(nw):
         nl += plat[ws[m], PL_ON] <= 0.0
-    if nl < SOA_MIN_LANES or not soa_supported(gp) or (nr != 2 and nr != 4):  # (a few cost less one by one)
-        for m in range(nw):  # (no allocation on this path: a single env steps one world here)
-            w = ws[m]
-            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
-        return
-    lane = np.empty(L, dtype=np.int64)
+    if nl < SOA_MIN_LANES or (nr != 2 and nr != 4) or feet.shape[0] > FEET_MAX:  # (a few cost less one by one)
+        for m in range(nw):
+            on_lane[m] = 0
+        return 0
     nl = 0
     for m in range(nw):
         w = ws[m]
-        if plat[w, PL_ON] > 0.0:
-            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
-        else:
+        on_lane[m] = plat[w, PL_ON] <= 0.0
+        if on_lane[m]:
             lane[nl] = w
             nl += 1
-    for j in range(nl, L):
-        lane[j] = lane[0]  # padding lanes repeat lane 0; their results are discarded
+    for j in range(nl, BLOCK):
+        lane[j] = lane[0]
+    return nl
+
+
+@_jit
+def block_load(lane, x, wp, ext, S):
+    """Rows of the lanes ``lane`` (BLOCK worlds) in the scratch ``S``: state, per-world parameters,
+    wind and external wrench, the optional effects' constants and the reciprocals world_deriv
+    divides by. Read once for several :func:`block_steps` calls (a control period's ticks): the
+    caller reloads them if any of them changes in between (the state rows are kept current by
+    :func:`block_steps` itself)."""
+    L = BLOCK
+    ns = x.shape[1]
+    nr = ns - STATE_DIM
     np_ = WP_ROTORS + 4 * nr
     for j in range(L):
         w = lane[j]
@@ -936,15 +968,70 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
             S[(_R_P + r) * _B + j] = wp[w, r]
         for r in range(EXT_SIZE):
             S[(_R_EXT + r) * _B + j] = ext[w, r]
-        for r in range(nr):
-            S[(_R_U + r) * _B + j] = u[w, r]
         for r in range(WPX_SIZE):
             S[(_R_PX + r) * _B + j] = wp[w, np_ + r]
         S[_R_INV * _B + j] = 1.0 / wp[w, WP_MASS]
         S[(_R_INV + 1) * _B + j] = 1.0 / wp[w, WP_TAU]
         S[(_R_INV + 2) * _B + j] = 1.0 / wp[w, np_ + WPX_TAU_UP]
         S[(_R_INV + 3) * _B + j] = 1.0 / wp[w, np_ + WPX_TAU_DOWN]
+
+
+@_jit
+def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
+    """:func:`step_world` for each of the worlds ``ws[:nw]`` (nw <= BLOCK; ``S``: (SOA_SIZE,) scratch).
+
+    The worlds off their launch platform are stepped together, vectorised across them, when there
+    are at least ``SOA_MIN_LANES`` of them; every other world is handed to :func:`step_world`.
+    Either way each world gets the same floats. (:func:`block_lanes`, :func:`block_load` and
+    :func:`block_steps`: a caller stepping the same block several times loads it once.)
+    """
+    nl = 0
+    for m in range(nw):
+        nl += plat[ws[m], PL_ON] <= 0.0
+    if nl < SOA_MIN_LANES:  # (no allocation on this path: a single env steps one world here)
+        for m in range(nw):
+            w = ws[m]
+            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+        return
+    idx = np.empty(2 * BLOCK, dtype=np.int64)
+    lane, on_lane = idx[:BLOCK], idx[BLOCK:]
+    nl = block_lanes(ws, nw, x, feet, plat, lane, on_lane)
+    if nl > 0:
+        block_load(lane, x, wp, ext, S)
+    block_steps(ws, nw, lane, on_lane, nl, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S)
+
+
+@_jit
+def _lane_state(S, j, ns, xo, Rs):
+    """Lane ``j``'s state into ``xo`` and its rotation into ``Rs`` (the near-ground code's step_world view)."""
+    for r in range(ns):
+        xo[r] = S[(_R_X + r) * _B + j]
+    _rot(xo[6], xo[7], xo[8], xo[9], Rs)
+
+
+@_jit
+def block_steps(ws, nw, lane, on_lane, nl, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
+    """:func:`step_world` of ``n_steps`` for each of the worlds ``ws[:nw]`` under the commands ``u``:
+    the ``nl`` lanes of :func:`block_lanes` (``lane``, ``on_lane``; their rows loaded by
+    :func:`block_load`, the state rows current) vectorised across them, every other world alone.
+    The lanes' state is written back to ``x`` (and kept in ``S``), their diagnostics updated.
+    (``nl`` = 0: ``on_lane`` is not read, it may be empty.)"""
+    for m in range(nw):
+        if nl == 0 or on_lane[m] == 0:
+            w = ws[m]
+            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+    if nl == 0:
+        return
+    L = BLOCK
+    ns = x.shape[1]
+    nr = ns - STATE_DIM
+    dt = gp[GP_DT]
+    for j in range(L):
+        w = lane[j]
+        for r in range(nr):
+            S[(_R_U + r) * _B + j] = u[w, r]
         S[_R_ALIVE * _B + j] = 1.0
+        S[_R_IMP * _B + j] = 0.0
     mass_g = gp[GP_G]
     ge = gp[GP_GE]
     cheeseman = gp[GP_GE_MODEL] > 0.0
@@ -958,12 +1045,10 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     asym = gp[GP_ASYM_LAG] > 0.0
     f0 = gp[GP_F0]
     n_feet = feet.shape[0]
-    impact = np.zeros(L)
     h_half = 0.5 * dt
     c6 = dt / 6.0
-    xo = np.empty(ns)
-    Rs = np.empty((3, 3))
-    v_feet = np.empty((L, n_feet))
+    xo = S[_R_XO * _B:_R_XO * _B + NS_MAX]
+    Rs = S[_R_XO * _B + NS_MAX:_R_XO * _B + NS_MAX + 9].reshape((3, 3))
     nf = ns * _B  # the state rows as one run of floats (flat loops: the rows need not be constants)
     n_alive = L
     for _ in range(n_steps):
@@ -1064,11 +1149,9 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         if n_near > 0:
             for j in range(nl):  # the downward foot speeds at the start of the step (step_world's v_feet)
                 if S[_R_NEAR * _B + j] > 0.0:
-                    for r in range(ns):
-                        xo[r] = S[(_R_X + r) * _B + j]
-                    _rot(xo[6], xo[7], xo[8], xo[9], Rs)
+                    _lane_state(S, j, ns, xo, Rs)
                     for f in range(n_feet):
-                        v_feet[j, f] = -_foot_vz(xo, Rs, feet, f)
+                        S[_R_VF * _B + j * FEET_MAX + f] = -_foot_vz(xo, Rs, feet, f)
         # commit the lanes still stepping, with the quaternion normalised
         if n_alive == L:
             for k in range(nf):
@@ -1089,23 +1172,22 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
         if n_near > 0:
             for j in range(nl):
                 if S[_R_NEAR * _B + j] > 0.0:
-                    for r in range(ns):
-                        xo[r] = S[(_R_X + r) * _B + j]
-                    _rot(xo[6], xo[7], xo[8], xo[9], Rs)
+                    _lane_state(S, j, ns, xo, Rs)
                     for f in range(n_feet):
                         r2 = Rs[2, 0] * feet[f, 0] + Rs[2, 1] * feet[f, 1] + Rs[2, 2] * feet[f, 2]
                         if xo[2] + r2 < 0.0:
-                            v = max(-_foot_vz(xo, Rs, feet, f), v_feet[j, f])
-                            if v > impact[j]:
-                                impact[j] = v
+                            v = max(-_foot_vz(xo, Rs, feet, f), S[_R_VF * _B + j * FEET_MAX + f])
+                            if v > S[_R_IMP * _B + j]:
+                                S[_R_IMP * _B + j] = v
     for j in range(nl):
         w = lane[j]
         for r in range(ns):
             x[w, r] = S[(_R_X + r) * _B + j]
         diag[w, DG_TIME] += n_steps * dt
-        if impact[j] > diag[w, DG_IMPACT]:
-            diag[w, DG_IMPACT] = impact[j]
-        if impact[j] > gp[GP_CRASH]:
+        imp = S[_R_IMP * _B + j]
+        if imp > diag[w, DG_IMPACT]:
+            diag[w, DG_IMPACT] = imp
+        if imp > gp[GP_CRASH]:
             diag[w, DG_CRASHED] = 1.0
 
 
@@ -1138,15 +1220,8 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
         return -1
     n = x.shape[0]
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
-        ws = np.empty(BLOCK, dtype=np.int64)
-        nw = 0
-        for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
-            status[w] = STATUS_OK
-            diag[w, DG_IMPACT] = 0.0
-            if active[w] != 0:
-                ws[nw] = w
-                nw += 1
+        S, ws, _, _ = block_scratch(n)
+        nw = block_worlds(b, n, active, status, diag, ws)
         if nw > 0:
             step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)

@@ -13,21 +13,20 @@ paths compute the same thing (here the physics of a block of worlds runs togethe
 from __future__ import annotations
 
 import numba as nb
-import numpy as np
 
 from ._jit import jit
 from .dynamics import (
     BLOCK,
-    DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
-    SOA_MIN_LANES,
-    SOA_SIZE,
-    STATUS_OK,
     _clone,
+    block_lanes,
+    block_load,
+    block_scratch,
+    block_steps,
+    block_worlds,
     commands_finite,
     count_nonfinite,
-    step_block,
 )
 from .sensors import gyro_tick, imu_tick
 from .task._rng import fill_row
@@ -69,18 +68,16 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
     # together (dynamics.step_block: each world's floats are step_world's, so the order is the same
     # per world as one world at a time)
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
-        ws = np.empty(BLOCK, dtype=np.int64)
-        nw = 0
-        for w in range(b * BLOCK, min(n, (b + 1) * BLOCK)):
-            status[w] = STATUS_OK
-            diag[w, DG_IMPACT] = 0.0
-            if active[w] != 0:
-                ws[nw] = w
-                nw += 1
-                draw_period_noise(streams, w, noise, acc_noise, est_on)
+        S, ws, lane, on_lane = block_scratch(n)
+        nw = block_worlds(b, n, active, status, diag, ws)
         if nw == 0:
             continue
+        for m in range(nw):
+            draw_period_noise(streams, ws[m], noise, acc_noise, est_on)
+        # the block's lanes loaded once for the period (nothing but the physics changes their rows)
+        nl = block_lanes(ws, nw, x, feet, plat, lane, on_lane)
+        if nl > 0:
+            block_load(lane, x, wp, ext, S)
         for t in range(n_ticks):
             for m in range(nw):
                 w = ws[m]
@@ -93,7 +90,7 @@ def _control_period_impl(mode, u_in, x, noise, n_ticks, n_sub, sp, bias, gyro, p
                 else:
                     for i in range(ucmd.shape[1]):
                         ucmd[w, i] = u_in[w, i]
-            step_block(ws, nw, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
+            block_steps(ws, nw, lane, on_lane, nl, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 

@@ -136,3 +136,65 @@ def test_step_block_itself():
     np.testing.assert_array_equal(diag, ref[2])
     np.testing.assert_array_equal(status, ref[3])
     assert not np.isnan(S[d._R_X * d.BLOCK:(d._R_X + 1) * d.BLOCK]).any()  # the lanes went through the scratch
+
+
+@nb.njit(error_model="numpy")
+def _period_loaded_once(x, us, n_steps, wp, gp, feet, ext, plat, diag, status, active):
+    """A control period as the rig's runs it: each block's lanes loaded once (block_lanes,
+    block_load), then one block_steps per tick with that tick's commands ``us[t]``."""
+    n = x.shape[0]
+    for b in range((n + d.BLOCK - 1) // d.BLOCK):
+        S, ws, lane, on_lane = d.block_scratch(n)
+        nw = d.block_worlds(b, n, active, status, diag, ws)
+        nl = d.block_lanes(ws, nw, x, feet, plat, lane, on_lane)
+        if nl > 0:
+            d.block_load(lane, x, wp, ext, S)
+        for t in range(us.shape[0]):
+            d.block_steps(ws, nw, lane, on_lane, nl, x, us[t], n_steps, wp, gp, feet, ext, plat, diag, status, S)
+    return d.count_nonfinite(status)
+
+
+@nb.njit(error_model="numpy")
+def _period_one_by_one(x, us, n_steps, wp, gp, feet, ext, plat, diag, status, active):
+    for w in range(x.shape[0]):
+        status[w] = d.STATUS_OK
+        diag[w, d.DG_IMPACT] = 0.0
+    for t in range(us.shape[0]):
+        for w in range(x.shape[0]):
+            if active[w] != 0:
+                d.step_world(w, x[w], us[t, w], n_steps, wp, gp, feet, ext, plat, diag, status)
+    return d.count_nonfinite(status)
+
+
+@pytest.mark.parametrize("vehicle,full,n", [("bicopter", False, 13), ("quadcopter", False, 24),
+                                            ("bicopter", True, 16), ("quadcopter", True, 2)])
+def test_lanes_loaded_once_per_period(vehicle, full, n):
+    """Lanes loaded once and stepped tick after tick under new commands (the rig's control period)
+    equal step_world tick by tick: the lanes' state kept in the scratch between ticks, a world
+    launched from its platform during the period (it stays off the lanes), a lane that blows up in
+    one tick stepped again from its frozen state at the next, each tick's time and impact."""
+    sim, u = _worlds(vehicle, "crazyflie_fit", full, n, seed=40 + n)
+    sim._plat[:, d.PL_TARGET] = 0.0  # the platform worlds launch in the first tick
+    rng = np.random.default_rng(n)
+    us = u[None] * rng.uniform(0.5, 1.5, (4, n, 1))
+    if n > 3:
+        assert sim._plat[:, d.PL_ON].any()
+    outs = []
+    for kernel in (_period_one_by_one, _period_loaded_once):
+        x, ext, plat, diag, status = (sim.state.copy(), sim._ext.copy(), sim._plat.copy(), sim._diag.copy(),
+                                      sim._status.copy())
+        runs = []
+        for _ in range(3):
+            r = kernel(x, us, 5, sim.world_params, sim._gp, sim.feet, ext, plat, diag, status, sim.active)
+            runs.append((r, x.copy(), diag.copy(), status.copy(), plat.copy()))
+        outs.append(runs)
+    _assert_same(*outs)
+    if n > 3:
+        assert outs[0][0][0] >= 1  # a blow-up occurred
+        launched = (sim._plat[:, d.PL_ON] > 0) & (outs[0][-1][4][:, d.PL_ON] == 0)
+        assert launched.any()  # and a platform world launched during the periods
+    # negative control: the same loop with the command of tick 0 held differs
+    x = sim.state.copy()
+    _period_loaded_once(x, us[:1].repeat(4, axis=0), 5, sim.world_params, sim._gp, sim.feet, sim._ext.copy(),
+                        sim._plat.copy(), sim._diag.copy(), sim._status.copy(), sim.active)
+    assert not np.array_equal(x, outs[1][0][1])

@@ -44,16 +44,16 @@ import numpy as np
 from .._jit import jit
 from ..dynamics import (
     BLOCK,
-    DG_IMPACT,
     GP_G,
     PARALLEL_MIN_WORLDS,
-    SOA_MIN_LANES,
-    SOA_SIZE,
     STATUS_NONFINITE,
-    STATUS_OK,
     _clone,
+    block_lanes,
+    block_load,
+    block_scratch,
+    block_steps,
+    block_worlds,
     count_nonfinite,
-    step_block,
 )
 from ..onboard import draw_period_noise
 from ..sensors import gyro_tick, imu_tick
@@ -395,6 +395,40 @@ def _finite_rot(a, j):
 
 
 @_jit
+def ground_tick_check(rows, pos, vel, rot, xi, gyro, det_z, ref, yaw_d, body_rot, att_rot, placeholder, bad, C):
+    """The checks of :func:`ground_tick_rows` alone (its arguments of the same names; k = len(rows)
+    rows): ``bad[j]`` := row j's measurement is not finite; returns its error code of the first
+    row that fails (``ERR_* * k + j``), else -1. Changes nothing else, so a batch can check every
+    part before any part ticks."""
+    k = rows.shape[0]
+    run_bi = C[C_FORCED] != QUAD
+    has_body = body_rot.shape[0] > 0
+    has_att = att_rot.shape[0] > 0
+    has_det = det_z.shape[0] > 0
+    br = ref.shape[0] > 1
+    by = yaw_d.shape[0] > 1
+    spin = C[C_B_SPIN]
+    delta = C[C_B_DELTA]
+    for j in range(k):
+        ok = (_finite_row(pos, j) and _finite_row(vel, j) and _finite_rot(rot, j) and _finite_row(xi, j)
+              and math.isfinite(gyro[j, 0, 0]) and math.isfinite(gyro[j, 0, 1]) and math.isfinite(gyro[j, 0, 2]))
+        if has_det:
+            ok = ok and math.isfinite(det_z[j])
+        if has_body:
+            ok = ok and _finite_rot(body_rot, j)
+        if has_att:
+            ok = ok and _finite_rot(att_rot, j)
+        bad[j] = not ok
+        if not ok and not placeholder:
+            return ERR_NONFINITE * k + j
+        if not (_finite_row(ref, j if br else 0) and math.isfinite(yaw_d[j if by else 0])):
+            return ERR_NONFINITE * k + j
+        if ok and run_bi and delta * gyro[j, 0, 2] < -spin:
+            return ERR_SPIN * k + j
+    return -1
+
+
+@_jit
 def ground_tick_rows(rows, pos, vel, rot, xi, gyro, det_z, ref, yaw_d, armed, body_rot, att_rot, placeholder, bad,
                      cmd, F, I, B, C):
     """One ground-station tick of the worlds ``rows`` (k,) of one module's software.
@@ -414,6 +448,9 @@ def ground_tick_rows(rows, pos, vel, rot, xi, gyro, det_z, ref, yaw_d, armed, bo
     returned. A bicopter-law world spinning against its delta beyond the check rate: nothing is
     changed, ``ERR_SPIN * k + j`` is returned. Else -1, or -2 if some rows were replaced.
     """
+    code = ground_tick_check(rows, pos, vel, rot, xi, gyro, det_z, ref, yaw_d, body_rot, att_rot, placeholder, bad, C)
+    if code >= 0:  # an error changes nothing
+        return code
     k = rows.shape[0]
     forced = C[C_FORCED]
     run_quad = forced != BICOPTER
@@ -424,24 +461,6 @@ def ground_tick_rows(rows, pos, vel, rot, xi, gyro, det_z, ref, yaw_d, armed, bo
     br = ref.shape[0] > 1
     by = yaw_d.shape[0] > 1
     out = cmd.shape[0] > 0
-    spin = C[C_B_SPIN]
-    delta = C[C_B_DELTA]
-    for j in range(k):  # check everything first: an error changes nothing
-        ok = (_finite_row(pos, j) and _finite_row(vel, j) and _finite_rot(rot, j) and _finite_row(xi, j)
-              and math.isfinite(gyro[j, 0, 0]) and math.isfinite(gyro[j, 0, 1]) and math.isfinite(gyro[j, 0, 2]))
-        if has_det:
-            ok = ok and math.isfinite(det_z[j])
-        if has_body:
-            ok = ok and _finite_rot(body_rot, j)
-        if has_att:
-            ok = ok and _finite_rot(att_rot, j)
-        bad[j] = not ok
-        if not ok and not placeholder:
-            return ERR_NONFINITE * k + j
-        if not (_finite_row(ref, j if br else 0) and math.isfinite(yaw_d[j if by else 0])):
-            return ERR_NONFINITE * k + j
-        if ok and run_bi and delta * gyro[j, 0, 2] < -spin:
-            return ERR_SPIN * k + j
     n_bad = 0
     for j in range(k):
         w = rows[j]
@@ -615,17 +634,12 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
     # worlds in blocks of BLOCK: each tick runs every live world's boards, then the block's physics
     # together (dynamics.step_block gives each world step_world's floats)
     for blk in nb.prange((n + BLOCK - 1) // BLOCK):
-        S = np.empty(SOA_SIZE if n >= SOA_MIN_LANES else 1)  # (the scratch only where a block can use it)
-        ws = np.empty(BLOCK, dtype=np.int64)
+        S, ws, lane, on_lane = block_scratch(n)
         tmp = np.empty(4)
-        nw = 0
-        for w in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
-            status[w] = STATUS_OK
-            diag[w, DG_IMPACT] = 0.0
-            if active[w] != 0:
-                ws[nw] = w
-                nw += 1
-                draw_period_noise(streams, w, noise, acc_noise, est_on)
+        nw = block_worlds(blk, n, active, status, diag, ws)
+        for m in range(nw):
+            draw_period_noise(streams, ws[m], noise, acc_noise, est_on)
+        nl = -1  # the block's lanes, loaded at the first tick and again if a world drops out
         for t in range(n_ticks):
             live = 0
             for m in range(nw):
@@ -656,9 +670,13 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
                     live += 1
                 else:  # a non-finite command never reaches the physics: the world stops here, for the period
                     status[w] |= STATUS_NONFINITE
+            if nl < 0 or live < nw:
+                nl = block_lanes(ws, live, x, feet, plat, lane, on_lane)
+                if nl > 0:
+                    block_load(lane, x, wp, ext, S)
             nw = live
             if nw > 0:
-                step_block(ws, nw, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
+                block_steps(ws, nw, lane, on_lane, nl, x, ucmd, n_sub, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 

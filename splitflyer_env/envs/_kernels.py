@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
+import numpy as np
+
 from .._jit import jit
-from ..controllers.firmware import F_RES, firmware_period_serial, ground_tick_rows, quad_ground_ticks
-from ..dynamics import STATUS_NONFINITE
+from ..controllers.firmware import F_RES, firmware_period_serial, ground_tick_check, ground_tick_rows, quad_ground_ticks
+from ..dynamics import STATUS_NONFINITE, _clone
 from ..onboard import MODE_THRUST_TORQUE, control_period_serial
 from ..sensors import mocap_measure
 from ..task.observation import module_obs
@@ -278,6 +281,78 @@ def _zero_nonfinite_commands(base_u, nonfinite):
             nonfinite[w] = True
 
 
+SENSE_BLOCK = 32  # worlds per task of the parallel sense pass
+
+
+def _sense_impl(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh, m_pos,
+                m_rot, m_xi, streams, m_psi, table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase,
+                center, dt, la_steps, step, ref, ref_la, gyro, tick, F, I, B, C, no_det, yaw0, armed, no_rot, bad,
+                crashed, nonfinite, action, consts, ev, base_u, obs):
+    """The core's ``evaluate_sense`` of the motor / thrust_torque / bicopter residual action types
+    on every world: the rig's mocap sample (noise drawn from ``streams``), the reference
+    (:func:`update_reference` from ``ref_kind``'s source, if ``tick`` or not ``REF_TABLE``; else
+    the evaluation looks ``table`` up), with ``tick`` the bicopter baseline's ground tick into
+    ``base_u`` (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`, non-finite rows
+    replaced and flagged, non-finite commands zeroed), and :func:`evaluate_observe`. ``worlds``
+    is ``arange(N)`` (row j of every measurement array is world j).
+
+    Worlds in blocks of ``SENSE_BLOCK`` (a ``prange`` in the parallel build): every world's floats
+    are those of one pass over all worlds, since no world reads another's rows. Every block's
+    tick is checked before any block ticks, so that an error changes nothing, as the one pass.
+    Returns ``STEP_OK``, ``STEP_REFILL`` (a ReferenceWindow must be refilled first; nothing was
+    changed) or ``STEP_TICK_ERROR`` - the tick's error code (the tick changed nothing)."""
+    n = x.shape[0]
+    lookup = tick or ref_kind != REF_TABLE
+    if lookup and ref_kind == REF_WINDOW and not window_fresh(win_base, win_rows.shape[1], win_last, la_steps, step, 0):
+        return STEP_REFILL
+    tab = no_table if lookup else table
+    n_blocks = (n + SENSE_BLOCK - 1) // SENSE_BLOCK
+    codes = np.empty(n_blocks if tick else 0, dtype=np.int64)
+    for b in nb.prange(n_blocks):
+        lo = b * SENSE_BLOCK
+        hi = min(n, lo + SENSE_BLOCK)
+        rows = worlds[lo:hi]
+        mocap_measure(x, rows, mnoise[lo:hi], sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel,
+                      fresh, m_pos[lo:hi], m_rot[lo:hi], m_xi[lo:hi], streams, m_psi[lo:hi])
+        if lookup:
+            update_reference(ref_kind, table, win_rows[lo:hi], win_base[lo:hi], win_last, amp[lo:hi], omega[lo:hi],
+                             phase[lo:hi], center, dt, step[lo:hi], la_steps, ref[lo:hi], ref_la[lo:hi])
+        if tick:
+            codes[b] = ground_tick_check(rows, m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi], m_xi[lo:hi], gyro[lo:hi],
+                                         no_det, ref[lo:hi], yaw0, no_rot, no_rot, True, bad[lo:hi], C)
+        else:
+            evaluate_observe(tab, la_steps, ref[lo:hi], ref_la[lo:hi], x[lo:hi], crashed[lo:hi], nonfinite[lo:hi],
+                             action[lo:hi], consts, step[lo:hi], ev[lo:hi], m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi],
+                             gyro[lo:hi], m_psi[lo:hi], base_u[lo:hi], obs[lo:hi])
+    if not tick:
+        return STEP_OK
+    for b in range(n_blocks):  # the first error in world order, as the one pass returns it
+        if codes[b] >= 0:
+            lo = b * SENSE_BLOCK
+            k = min(n, lo + SENSE_BLOCK) - lo
+            return STEP_TICK_ERROR - ((codes[b] // k) * n + lo + codes[b] % k)
+    for b in nb.prange(n_blocks):
+        lo = b * SENSE_BLOCK
+        hi = min(n, lo + SENSE_BLOCK)
+        rows = worlds[lo:hi]
+        err = ground_tick_rows(rows, m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi], m_xi[lo:hi], gyro[lo:hi], no_det,
+                               ref[lo:hi], yaw0, armed[lo:hi], no_rot, no_rot, True, bad[lo:hi], base_u[lo:hi], F, I,
+                               B, C)
+        if err == -2:  # the placeholder rows' worlds terminate (the core's _run_baseline)
+            for w in range(lo, hi):
+                if bad[w]:
+                    nonfinite[w] = True
+        _zero_nonfinite_commands(base_u[lo:hi], nonfinite[lo:hi])
+        evaluate_observe(no_table, la_steps, ref[lo:hi], ref_la[lo:hi], x[lo:hi], crashed[lo:hi], nonfinite[lo:hi],
+                         action[lo:hi], consts, step[lo:hi], ev[lo:hi], m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi],
+                         gyro[lo:hi], m_psi[lo:hi], base_u[lo:hi], obs[lo:hi])
+    return STEP_OK
+
+
+sense_serial = jit()(_clone(_sense_impl, "sense_serial"))
+sense_parallel = jit(parallel=True)(_clone(_sense_impl, "sense_parallel"))
+
+
 @_jit
 def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, mode,
                 x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd, active,
@@ -317,6 +392,8 @@ def step_period(a, scale, offset, base, action, prepared, step, mixer, motor_u, 
         return STEP_BAD_COMMAND
     if n_bad > 0:
         _flag_nonfinite_status(status, nonfinite)
+    # (the tail of _sense_impl on the whole batch, written out: at one world its slices and its
+    # call cost ~2 % of the step)
     mocap_measure(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh,
                   m_pos, m_rot, m_xi, streams, m_psi)
     if tick or ref_kind != REF_TABLE:

@@ -149,7 +149,7 @@ class FlightTaskCore:
     """
 
     # attributes that only depend on the config (restored by building the same config, not copied)
-    _STATE_CONSTANTS = ("table", "_plan", "_run_plan")
+    _STATE_CONSTANTS = ("table", "_plan", "_run_plan", "_sense")
 
     def __init__(self, cfg: EnvConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -284,6 +284,7 @@ class FlightTaskCore:
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
         self._run_plan, self._plan = self._step_plan()
+        self._sense = self._sense_plan()
 
     def _step_plan(self):
         """(runner, plan) of one compiled call per env-step (:mod:`._plan`: the arguments of
@@ -298,14 +299,7 @@ class FlightTaskCore:
         n, m = self.N, rig._meas
         measure = (rig._all, rig._mnoise, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig.board_yaw,
                    rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi, m.psi)
-        # the reference's source (the other two sources' arrays: unread placeholders)
-        win, tr = self.ref_window, self.traj
-        no_win = (np.zeros((n, 1, 9)), np.zeros(n, dtype=np.int64), 0)
-        no_random = (np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros(3))
-        source = ((K.REF_TABLE, *no_win, *no_random) if self.table is not None else
-                  (K.REF_WINDOW, win.rows, win.base, win.last, *no_random) if win is not None else
-                  (K.REF_RANDOM, *no_win, tr.amp, tr.omega, tr.phase, tr.center))
-        table = self.table if self.table is not None else self._no_table
+        table, source = self._reference_source()
         evaluation = (table, self._no_table, *source, self.dt, self.lookahead, self.ref, self.ref_la,
                       self._crashed_view, self.nonfinite, self.consts, self.ev, self.base_u, self.obs)
         no_det, yaw0, no_rot = np.zeros(0), np.zeros(1), np.zeros((0, 3, 3))
@@ -314,13 +308,8 @@ class FlightTaskCore:
             mode = onboard.MODE_MOTORS if (self.action_type == MOTOR or self.is_quad) else onboard.MODE_THRUST_TORQUE
             prep = (self.a_scale, self.a_offset, self._base, self.action, self._prepared, self.step_count, mixer,
                     self.motor_u, mode)
-            if self.controller is None:
-                tick = (False, np.zeros((n, 0)), np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool),
-                        np.zeros(0), no_det, yaw0, np.ones(n, dtype=bool), no_rot, np.zeros(n, dtype=bool))
-            else:
-                sw = self.controller.software
-                tick = (True, *sw.firmware, sw._no_det, sw._yaw0, sw._ones, sw._no_body, sw._bad)
-            return run_period_plan, new_period_plan(*prep, *rig._fast_period, *measure, *evaluation, *tick)
+            return run_period_plan, new_period_plan(*prep, *rig._fast_period, *measure, *evaluation,
+                                                    *self._bicopter_tick())
         # residual_acceleration (both vehicles) and the quadcopter residual: step_baseline
         if self.is_quad:
             a, b = self.controller.modules
@@ -341,6 +330,52 @@ class FlightTaskCore:
                 held.gyro, held.psi, *software, *fw, *boards, no_det, yaw0, np.ones(n, dtype=bool), no_rot,
                 np.zeros((0, 2, 3, 3)), bad)
         return run_baseline_plan, new_baseline_plan(*args)
+
+    def _reference_source(self):
+        """(table, source) of the compiled steps' reference arguments: the evaluation's table (the
+        (0, 9) placeholder without one) and ``ref_kind``, the window's ``rows``, ``base``, ``last``
+        and the random trajectory's ``amp``, ``omega``, ``phase``, ``center`` (the other two
+        sources' arrays: unread placeholders)."""
+        n, win, tr = self.N, self.ref_window, self.traj
+        no_win = (np.zeros((n, 1, 9)), np.zeros(n, dtype=np.int64), 0)
+        no_random = (np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros((n, 3, 1)), np.zeros(3))
+        source = ((K.REF_TABLE, *no_win, *no_random) if self.table is not None else
+                  (K.REF_WINDOW, win.rows, win.base, win.last, *no_random) if win is not None else
+                  (K.REF_RANDOM, *no_win, tr.amp, tr.omega, tr.phase, tr.center))
+        return (self.table if self.table is not None else self._no_table), source
+
+    def _bicopter_tick(self):
+        """The compiled steps' ground-tick arguments: ``tick``, the bicopter baseline's software
+        ``F, I, B, C`` and its tick's ``no_det, yaw0, armed, no_rot, bad`` (placeholders, and
+        ``tick`` False, without a controller)."""
+        n = self.N
+        if self.controller is None:
+            return (False, np.zeros((n, 0)), np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool),
+                    np.zeros(0), np.zeros(0), np.zeros(1), np.ones(n, dtype=bool), np.zeros((0, 3, 3)),
+                    np.zeros(n, dtype=bool))
+        sw = self.controller.software
+        return (True, *sw.firmware, sw._no_det, sw._yaw0, sw._ones, sw._no_body, sw._bad)
+
+    def _sense_plan(self):
+        """(kernel, arguments) of :meth:`evaluate_sense` in one compiled call
+        (:func:`~._kernels.sense_serial` / ``sense_parallel`` by batch size: worlds in blocks on
+        the threads), or None where it takes the Python path: the boards' own attitude
+        estimators, a rig drawing its noise outside the kernels, the residual_acceleration types
+        and the quadcopter residual."""
+        rig = self.rig
+        if (rig._fast_measure is None or rig._onboard_att or self.residual_acceleration
+                or (self.controller is not None and self.is_quad)):
+            return None
+        n, m = self.N, rig._meas
+        sim = self.sim
+        table, source = self._reference_source()
+        args = (sim.state, rig._all, rig._mnoise, rig._sp, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist,
+                rig._psi, rig.board_yaw, rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi,
+                rig.rng.state, m.psi, table, self._no_table, *source, self.dt, self.lookahead, self.step_count,
+                self.ref, self.ref_la, rig._gyro, *self._bicopter_tick(), self._crashed_view, self.nonfinite, self.action,
+                self.consts, self.ev, self.base_u, self.obs)
+        kernel = K.sense_parallel if n >= dynamics.PARALLEL_MIN_WORLDS else K.sense_serial
+        return kernel, args
 
     def act_evaluate_sense(self, actions: np.ndarray) -> None:
         """:meth:`act` then :meth:`evaluate_sense` (no world resets between them): one compiled
@@ -693,6 +728,17 @@ class FlightTaskCore:
     def evaluate_sense(self) -> None:
         """:meth:`evaluate` and :meth:`sense` in one pass (valid when no world resets between them:
         the measurement does not touch the true state)."""
+        if self._sense is not None:  # one compiled call (the same floats)
+            kernel, args = self._sense
+            code = kernel(*args)
+            if code == K.STEP_REFILL:  # the window's rows of this step first (nothing was changed)
+                self.ref_window.refill(self.step_count)
+                code = kernel(*args)
+            if code != _STEP_OK:  # the tick raises its own error (it changed nothing)
+                self._run_baseline(self.rig._meas)
+                raise AssertionError(f"the sense kernel returned {code}")  # pragma: no cover
+            self._ref_stale = False
+            return
         meas = self.rig._measure_all()
         if self.controller is not None or self.table is None:
             self._update_reference()
