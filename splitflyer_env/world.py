@@ -37,6 +37,8 @@ Modelling statements (documented choices):
 from __future__ import annotations
 
 import numpy as np
+from numba.core import types
+from numba.experimental import structref
 
 from . import dynamics
 from ._jit import jit
@@ -73,7 +75,8 @@ class SplitFlyerWorld:
 
     # scratch of the downwash kernel and of the compiled measure (written whole before it is read), and the
     # measure kernel's argument tuples (the rigs' and the world's own arrays, never rebound)
-    _STATE_CONSTANTS = ("_dw_out", "_ms_scratch", "_ms_all", "_ms_sel", "_ms_quad", "_ms_modules", "_ms_out")
+    _STATE_CONSTANTS = ("_dw_out", "_ms_scratch", "_ms_all", "_ms_sel", "_ms_quad", "_ms_modules", "_ms_out",
+                        "_ms_plan")
 
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
@@ -128,7 +131,7 @@ class SplitFlyerWorld:
         Only for rigs whose per-world streams the kernel can draw from itself (the envs' rigs);
         otherwise (None) :meth:`measure` samples through :meth:`FlightRig.measure`."""
         R, M = self.num_robots, N_MODULES * self.num_robots
-        self._ms_quad = self._ms_modules = None
+        self._ms_quad = self._ms_modules = self._ms_plan = None
         v = self._views
         self._ms_scratch = (np.zeros(M, dtype=np.int64), np.zeros(M, dtype=np.uint8), np.zeros((M, 6)), np.zeros((M, 3)), np.zeros((M, 3, 3)),
                             np.zeros((M, 2)), np.zeros(M))
@@ -142,6 +145,20 @@ class SplitFlyerWorld:
             rigs.append((rig.sim.state, rig._sp, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig._psi,
                          rig.board_yaw, rig._last_pos, rig._vel, rig._fresh, rig._gyro, rig.rng.state))
         self._ms_quad, self._ms_modules = rigs
+        # the arguments held once (numba unboxes every array argument at every call: 43 of them cost
+        # more than a one-robot sample itself)
+        self._ms_plan = new_measure_plan(self.docked, self.modules.sim.active, *self._ms_quad, *self._ms_modules,
+                                         *self._ms_scratch, *self._ms_out)
+
+    # copy.deepcopy / pickle of a world: the plan (views of this world's arrays) is rebuilt for the copy's
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state.pop("_ms_plan", None)
+        return state
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self._build_measure()
 
     # ----------------------------------------------------------------- bookkeeping
     def _sync_active(self) -> None:
@@ -535,11 +552,11 @@ class SplitFlyerWorld:
             sel = self._ms_sel
             sel[:] = 0
             sel[self._idx(robots)] = 1
-        q, m = self._ms_quad, self._ms_modules
         # one compiled call where both rigs' kernels may draw their noise from the per-world streams
         # (the floats FlightRig.measure draws; inside a reset's resetting() block they may not)
-        if q is not None and self.quad.rng.streams() is not None and self.modules.rng.streams() is not None:
-            measure_views(sel, self.docked, self.modules.sim.active, *q, *m, *self._ms_scratch, *self._ms_out)
+        plan = self._ms_plan
+        if plan is not None and self.quad.rng.streams() is not None and self.modules.rng.streams() is not None:
+            run_measure_plan(plan, sel)
             return self._views
         qsel = self.docked & (sel != 0)
         msel = (self.modules.sim.active != 0) & np.repeat(sel != 0, N_MODULES)
@@ -707,6 +724,55 @@ def measure_views(sel, docked, active_m,
                  m_fresh, m_gyro, m_streams, noise, o_pos, o_rot, o_xi, o_psi, mbuf, MB_POS, MB_VEL, MB_ROT, MB_GYRO,
                  MB_PSI)
     module_views(docked, msel, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi)
+
+
+# measure_views' arguments after ``sel``, in its order (SplitFlyerWorld._ms_plan)
+MEASURE_PLAN_FIELDS = (
+    "docked", "active_m",
+    "qx", "q_sp", "q_heads", "q_pos_buf", "q_rot_buf", "q_psi_hist", "q_psi", "q_board_yaw", "q_last_pos", "q_vel",
+    "q_fresh", "q_gyro", "q_streams",
+    "mx", "m_sp", "m_heads", "m_pos_buf", "m_rot_buf", "m_psi_hist", "m_psi", "m_board_yaw", "m_last_pos", "m_vel",
+    "m_fresh", "m_gyro", "m_streams",
+    "rows", "msel", "noise", "o_pos", "o_rot", "o_xi", "o_psi",
+    "qbuf", "mbuf", "module_rot", "pos", "vel", "rot", "xi", "gyro", "psi",
+)
+
+
+@structref.register
+class _MeasurePlanType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class MeasurePlan(structref.StructRefProxy):
+    """:func:`measure_views`' arguments after ``sel`` held once (views of the world's and its rigs'
+    arrays, never rebound: a snapshot restores arrays in place). Built by :func:`new_measure_plan`
+    only (compiled and cached; the proxy's Python constructor would compile at every start)."""
+
+
+structref.define_proxy(MeasurePlan, _MeasurePlanType, list(MEASURE_PLAN_FIELDS))
+
+
+@_jit
+def new_measure_plan(docked, active_m, qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw,
+                     q_last_pos, q_vel, q_fresh, q_gyro, q_streams, mx, m_sp, m_heads, m_pos_buf, m_rot_buf,
+                     m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel, m_fresh, m_gyro, m_streams, rows, msel, noise,
+                     o_pos, o_rot, o_xi, o_psi, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi):
+    """A :class:`MeasurePlan` of these arrays (views, not copies)."""
+    return MeasurePlan(docked, active_m, qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw,
+                       q_last_pos, q_vel, q_fresh, q_gyro, q_streams, mx, m_sp, m_heads, m_pos_buf, m_rot_buf,
+                       m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel, m_fresh, m_gyro, m_streams, rows, msel,
+                       noise, o_pos, o_rot, o_xi, o_psi, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi)
+
+
+@_jit
+def run_measure_plan(p, sel):
+    """:func:`measure_views` of the robots ``sel`` on ``p``'s arrays."""
+    measure_views(sel, p.docked, p.active_m, p.qx, p.q_sp, p.q_heads, p.q_pos_buf, p.q_rot_buf, p.q_psi_hist, p.q_psi,
+                  p.q_board_yaw, p.q_last_pos, p.q_vel, p.q_fresh, p.q_gyro, p.q_streams, p.mx, p.m_sp, p.m_heads,
+                  p.m_pos_buf, p.m_rot_buf, p.m_psi_hist, p.m_psi, p.m_board_yaw, p.m_last_pos, p.m_vel, p.m_fresh,
+                  p.m_gyro, p.m_streams, p.rows, p.msel, p.noise, p.o_pos, p.o_rot, p.o_xi, p.o_psi, p.qbuf, p.mbuf,
+                  p.module_rot, p.pos, p.vel, p.rot, p.xi, p.gyro, p.psi)
 
 
 def _sample(rig: FlightRig, sel: np.ndarray, buf: np.ndarray) -> None:

@@ -39,8 +39,8 @@ def _pair(split, num_robots, worlds):
     a.reset_worlds(np.arange(worlds), [np.random.default_rng(s) for s in range(worlds)])
     a.sense()
     b = copy.deepcopy(a)
-    b.world._ms_quad = None  # the path through FlightRig.measure
-    assert a.world._ms_quad is not None
+    b.world._ms_plan = None  # the path through FlightRig.measure
+    assert a.world._ms_plan is not None
     return a, b
 
 
@@ -94,7 +94,7 @@ def test_measure_of_some_robots_leaves_the_others():
 
 def test_plain_generator_world_uses_the_rig_path():
     wl = SplitFlyerWorld(num_robots=2, quad_rng=np.random.default_rng(0), module_rng=np.random.default_rng(1))
-    assert wl._ms_quad is None
+    assert wl._ms_plan is None
     wl.quad.reset(None)
     m = wl.measure()
     assert m.position.shape == (2, 2, 3) and np.isfinite(m.position).all()

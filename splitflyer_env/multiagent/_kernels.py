@@ -565,6 +565,7 @@ def _builds(impl, name, size_arg):
     dispatch.__name__ = name
     # the build for batches of n (the two give the same floats): a caller of one size binds it once
     dispatch.for_size = lambda n: parallel if n >= PARALLEL_MIN_WORLDS else serial
+    dispatch.serial, dispatch.parallel = serial, parallel
     return dispatch
 
 

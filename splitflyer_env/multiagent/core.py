@@ -25,6 +25,7 @@ from ..controllers.bicopter import BicopterGains
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import QuadGains, allocation_matrix
 from ..controllers.stack import ModuleFlightSoftware, _default_map
+from ..dynamics import PARALLEL_MIN_WORLDS
 from ..limits import check_integrable
 from ..params import QuadParams, RateConfig
 from ..rig import Measurement
@@ -44,6 +45,7 @@ from ..task.weather import Weather
 from ..trajectories import PATH_SHAPES, PhasedTrajectory, path_box, path_offsets
 from ..world import MODULE_HALF_HEIGHT, N_MODULES, SplitFlyerWorld, rest_height
 from . import _kernels as KN
+from . import _plans as PL
 
 SPLITS = ("never", "ground", "midair", "start_split", "midair_redock", "start_split_dock")
 MIDAIR_SPLITS = ("midair", "midair_redock")  # start docked, release at split_time (or on request)
@@ -348,7 +350,9 @@ class MultiAgentTaskCore:
                         # per-step scratch of the compiled calls (written whole before each read) and the
                         # argument tuples of the boards' compiled period (views of the softwares' state)
                         "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
-                        "_no_ref", "_no_body", "_la_ref", "_la_pos", "_docked_u8", "_evaluate_step", "_observe_step")
+                        "_no_ref", "_no_body", "_la_ref", "_la_pos", "_docked_u8",
+                        # the kernels' plans (their fixed arguments: views of the state, see _plans) and runners
+                        "_act_plan", "_evaluate_plan", "_observe_plan", "_run_evaluate", "_run_observe", "_ground")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -509,9 +513,6 @@ class MultiAgentTaskCore:
                                    MODULE_HALF_HEIGHT])
         self._all_robots = np.arange(R, dtype=np.int64)
         self._docked_u8 = self.world.docked.view(np.uint8)  # the world's docked flags as the kernels read them
-        # this batch size's builds of the per-step kernels (serial below PARALLEL_MIN_WORLDS robots)
-        self._evaluate_step = KN.evaluate_step.for_size(R)
-        self._observe_step = KN.observe_step.for_size(R)
         self._due = np.zeros(R, dtype=bool)  # split_due's robots
         self._ref_fresh = False  # self.ref is this step's (set by evaluate, cleared by act and reset_worlds)
         self._gone = np.zeros((R, N_MODULES), dtype=bool)  # evaluate_step's modules that leave the simulation
@@ -531,6 +532,27 @@ class MultiAgentTaskCore:
         fw = tuple(zip(*(sw.firmware for sw in self.software)))
         self._fw_quad_args = (*fw, *self._quad_boards)
         self._fw_module_args = (*fw, self._module_sel, self._module_row, self._enable)
+        # the per-step kernels' fixed arguments held once (_plans: at one arena unboxing ~30 arrays per call
+        # costs as much as the kernel's work); every array is the core's or the world's own, never rebound
+        wl = self.world
+        self._ground = cfg.split == "ground"
+        self._act_plan = PL.new_act_plan(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, self.done,
+                                         self.req_channel, self._due, self.cs, self.mixer, self.action, self._motors,
+                                         self._thrust, self._tau)
+        big = R >= PARALLEL_MIN_WORLDS  # this batch size's builds (serial below PARALLEL_MIN_WORLDS robots)
+        self._run_evaluate = PL.run_evaluate_parallel if big else PL.run_evaluate_serial
+        self._run_observe = PL.run_observe_parallel if big else PL.run_observe_serial
+        self._evaluate_plan = PL.new_evaluate_plan(
+            self.step_count, self.K, self._docked_u8, wl.module_alive, self.split_at, self.split_done_t, self.hover,
+            self.goal, self.module_dz, self.quad_tab, self.mod_tab, wl.quad.sim.state, wl.modules.sim.state,
+            self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._geometry, self.done,
+            self._docked_now, self.dock_done_t, DOCKING_BONUS, self.cs, self.tc, self.ref, self._terms, self._gone)
+        v = wl._views  # what world.measure returns (its own buffers)
+        self._observe_plan = PL.new_observe_plan(
+            self.step_count, self.K, self._docked_u8, self.split_at, self.split_done_t, self.hover, self.goal,
+            self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, v.position, v.velocity, v.rotation,
+            v.gyro, v.psi, self.action, self.n_act, self.base_cmd, self.base_norm, self.done, self.ref, self._obs64,
+            self.obs, self._la_ref, self._la_pos)
 
     # ================================================================= state
     def get_state(self) -> dict:
@@ -775,14 +797,16 @@ class MultiAgentTaskCore:
             KN.add_accel(self._ref_now, self._accel, self._ref_cmd)
             self._run_baseline(self._held, self._ref_cmd)
         # the split schedule / requests happen at the start of the period (before the action map,
-        # which depends on the mode); one compiled pass finds the robots due
-        if KN.split_due(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, actions, done,
-                        self.req_channel, self._due):
-            self._split(np.flatnonzero(self._due))
-        if cfg.split == "ground":
-            self._place_on_platforms()
-        KN.map_actions(actions, done, self._docked_u8, self.cs, self.mixer, self.action, self._motors, self._thrust,
-                       self._tau)
+        # which depends on the mode); one compiled pass finds the robots due and, if none is, maps
+        # the actions (the ground schedule puts split modules on their platforms first)
+        if self._ground or PL.run_act_plan(self._act_plan, actions):
+            if KN.split_due(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, actions, done,
+                            self.req_channel, self._due):
+                self._split(np.flatnonzero(self._due))
+            if self._ground:
+                self._place_on_platforms()
+            KN.map_actions(actions, done, self._docked_u8, self.cs, self.mixer, self.action, self._motors,
+                           self._thrust, self._tau)
         accel = self.weather.step_disturbance()
         if accel is not None:  # held over the control period, as in the paper scenarios
             wl.set_external_acceleration(accel)
@@ -853,12 +877,7 @@ class MultiAgentTaskCore:
         terminated = np.empty((R, N_MODULES), dtype=bool)
         truncated = np.empty((R, N_MODULES), dtype=bool)
         # references, collisions, terms, the re-docking bonus, the flags and the done latch in one compiled pass
-        n_gone = self._evaluate_step(
-            self.step_count, self.K, self._docked_u8, wl.module_alive, self.split_at, self.split_done_t,
-            self.hover, self.goal, self.module_dz, self.quad_tab, self.mod_tab, wl.quad.sim.state, wl.modules.sim.state,
-            self.action, wl.quad.sim.crash_flags, wl.modules.sim.crash_flags, self._nonfinite, self._geometry, self.done,
-            self._docked_now, self.dock_done_t, DOCKING_BONUS, self.cs, self.tc, self.ref, self._terms, terminated,
-            truncated, self._gone)
+        n_gone = self._run_evaluate(self._evaluate_plan, self._nonfinite, terminated, truncated)
         self.reward = self._terms[..., T_REWARD]
         self.terminated = terminated
         self.truncated = truncated
@@ -933,11 +952,7 @@ class MultiAgentTaskCore:
                 self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
         # agents done before this step get no further observations (kept inert at 0); an agent
         # that ended in this step still sees its final observation
-        self._observe_step(robots, self.step_count, self.K, docked, self.split_at, self.split_done_t, self.hover, self.goal,
-                        self.module_dz, self.quad_tab, self.mod_tab, self.la_steps, self.cs, meas.position,
-                        meas.velocity, meas.rotation, meas.gyro, meas.psi, self.action, self.n_act, self.base_cmd,
-                        self.base_norm, self.done, self.terminated, self.truncated, ref_src, self.ref, self._obs64,
-                        self.obs, self._la_ref, self._la_pos)
+        self._run_observe(self._observe_plan, robots, self.terminated, self.truncated, ref_src)
 
     def _hold(self, meas: Measurement) -> None:
         """Keep a copy of this sense's module views (every row: the world recomputes them all) for
