@@ -40,11 +40,12 @@ import numpy as np
 from numba.core import types
 from numba.experimental import structref
 
-from . import dynamics
+from . import dynamics, onboard
 from ._jit import jit
 from .dock import LatchParams, dock_module_states, latch_conditions, redocked_params
 from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM
+from .onboard import control_period_serial
 from .params import AIR_DENSITY, QuadParams, RateConfig
 from .rig import FlightRig, Measurement
 from .sensors import SP_DELAY, SensorParams, mocap_measure
@@ -76,7 +77,7 @@ class SplitFlyerWorld:
     # scratch of the downwash kernel and of the compiled measure (written whole before it is read), and the
     # measure kernel's argument tuples (the rigs' and the world's own arrays, never rebound)
     _STATE_CONSTANTS = ("_dw_out", "_ms_scratch", "_ms_all", "_ms_sel", "_ms_quad", "_ms_modules", "_ms_out",
-                        "_ms_plan")
+                        "_ms_plan", "_period_plans")
 
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
@@ -132,6 +133,11 @@ class SplitFlyerWorld:
         otherwise (None) :meth:`measure` samples through :meth:`FlightRig.measure`."""
         R, M = self.num_robots, N_MODULES * self.num_robots
         self._ms_quad = self._ms_modules = self._ms_plan = None
+        # each rig's control period (FlightRig._run) with its arguments held once, where its kernel
+        # draws its own noise and runs serially (a small batch: there the unboxing costs most)
+        self._period_plans = tuple(
+            new_rig_period_plan(*rig._fast_period) if rig._fast_period is not None and not rig._parallel else None
+            for rig in (self.quad, self.modules))
         v = self._views
         self._ms_scratch = (np.zeros(M, dtype=np.int64), np.zeros(M, dtype=np.uint8), np.zeros((M, 6)), np.zeros((M, 3)), np.zeros((M, 3, 3)),
                             np.zeros((M, 2)), np.zeros(M))
@@ -154,6 +160,7 @@ class SplitFlyerWorld:
     def __getstate__(self):
         state = dict(self.__dict__)
         state.pop("_ms_plan", None)
+        state.pop("_period_plans", None)
         return state
 
     def __setstate__(self, state) -> None:
@@ -512,8 +519,9 @@ class SplitFlyerWorld:
         R = self.num_robots
         if u.shape != (R, N_MODULES, 2):
             raise ValueError(f"motor_cmd must have shape {(R, N_MODULES, 2)}, got {u.shape}")
-        return self._run(self.quad.step_motors, (u.reshape(R, 4),), self.modules.step_motors,
-                         (u.reshape(N_MODULES * R, 2),))
+        qp, mp = self._period_plans
+        return self._run(_rig_period, (self.quad, qp, onboard.MODE_MOTORS, u.reshape(R, 4)), _rig_period,
+                         (self.modules, mp, onboard.MODE_MOTORS, u.reshape(N_MODULES * R, 2)))
 
     def step_split_thrust_torque(self, motor_cmd, total_thrust, tau_d) -> np.ndarray:
         """Docked robots: motor commands (R, 2, 2); split modules: the paper's ground-station
@@ -521,8 +529,8 @@ class SplitFlyerWorld:
         motor thrusts on board at every tick from the module's own psi."""
         u = np.ascontiguousarray(motor_cmd, dtype=float)
         R = self.num_robots
-        return self._run(self.quad.step_motors, (u.reshape(R, 4),), self.modules.step_thrust_torque,
-                         (np.reshape(total_thrust, -1), np.reshape(tau_d, (-1, 2))))
+        return self._run(_rig_period, (self.quad, self._period_plans[0], onboard.MODE_MOTORS, u.reshape(R, 4)),
+                         self.modules.step_thrust_torque, (np.reshape(total_thrust, -1), np.reshape(tau_d, (-1, 2))))
 
     def step_onboard(self, quad_law, module_law) -> np.ndarray:
         """On-board laws at every tick: ``quad_law(gyro (R, 2, 3), psi (R, 2)) -> (R, 4)`` for the
@@ -773,6 +781,60 @@ def run_measure_plan(p, sel):
                   p.m_pos_buf, p.m_rot_buf, p.m_psi_hist, p.m_psi, p.m_board_yaw, p.m_last_pos, p.m_vel, p.m_fresh,
                   p.m_gyro, p.m_streams, p.rows, p.msel, p.noise, p.o_pos, p.o_rot, p.o_xi, p.o_psi, p.qbuf, p.mbuf,
                   p.module_rot, p.pos, p.vel, p.rot, p.xi, p.gyro, p.psi)
+
+
+# FlightRig._fast_period: the rig's control-period arguments after mode and command, in their order
+# (splitflyer_env.onboard.control_period)
+RIG_PERIOD_PLAN_FIELDS = (
+    "x", "noise", "ticks", "subs", "sp", "bias", "gyro", "psi", "arm", "wp", "gp", "feet", "ext", "plat", "diag",
+    "status", "ucmd", "active", "est_on", "acc_noise", "acc_bias", "board_pos", "v_prev", "w_prev", "accel", "q_est",
+    "integral", "streams",
+)
+
+
+@structref.register
+class _RigPeriodPlanType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class RigPeriodPlan(structref.StructRefProxy):
+    """A rig's :attr:`FlightRig._fast_period` held once (the rig's own arrays, never rebound)."""
+
+
+structref.define_proxy(RigPeriodPlan, _RigPeriodPlanType, list(RIG_PERIOD_PLAN_FIELDS))
+
+
+@_jit
+def new_rig_period_plan(x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd,
+                        active, est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral,
+                        streams):
+    """A :class:`RigPeriodPlan` of these arrays and scalars (views, not copies)."""
+    return RigPeriodPlan(x, noise, ticks, subs, sp, bias, gyro, psi, arm, wp, gp, feet, ext, plat, diag, status, ucmd,
+                         active, est_on, acc_noise, acc_bias, board_pos, v_prev, w_prev, accel, q_est, integral,
+                         streams)
+
+
+@_jit
+def run_rig_period_plan(p, mode, u):
+    """:func:`~splitflyer_env.onboard.control_period` (serial build) of the command ``u`` on ``p``'s arrays."""
+    return control_period_serial(mode, u, p.x, p.noise, p.ticks, p.subs, p.sp, p.bias, p.gyro, p.psi, p.arm, p.wp, p.gp,
+                                 p.feet, p.ext, p.plat, p.diag, p.status, p.ucmd, p.active, p.est_on, p.acc_noise,
+                                 p.acc_bias, p.board_pos, p.v_prev, p.w_prev, p.accel, p.q_est, p.integral, p.streams)
+
+
+def _rig_period(rig: FlightRig, plan, mode: int, u: np.ndarray) -> None:
+    """``rig``'s control period on the command ``u`` (C-contiguous, the rig's command shape), as
+    :meth:`FlightRig._run`: through its plan where the kernel may draw from the per-world streams
+    (not inside a reset's resetting block), the same errors."""
+    if plan is None or rig.rng.streams() is None:
+        rig._run(mode, u)
+        return
+    n_bad = run_rig_period_plan(plan, mode, u)
+    if n_bad:
+        if n_bad < 0:
+            raise ValueError(f"command contains non-finite values: {u[~np.isfinite(u)][:4]}")
+        raise NonFiniteStateError(np.flatnonzero(rig.sim._status & dynamics.STATUS_NONFINITE))
 
 
 def _sample(rig: FlightRig, sel: np.ndarray, buf: np.ndarray) -> None:

@@ -99,3 +99,33 @@ def test_plain_generator_world_uses_the_rig_path():
     m = wl.measure()
     assert m.position.shape == (2, 2, 3) and np.isfinite(m.position).all()
     np.testing.assert_array_equal(m.position[:, 0], m.position[:, 1])  # docked: one body's mocap
+
+
+@pytest.mark.parametrize("action_type", ["motor", "thrust_torque"])
+def test_control_period_plan_is_the_rigs(action_type):
+    """The world's control period through its plans (small batches) against FlightRig's own call:
+    the same states bit for bit, docked and split; a non-finite command refused by both, naming it."""
+    cfg = make_multiagent_config(split="midair", split_time=0.1, action_type=action_type)
+    a = MultiAgentTaskCore(cfg, 2)
+    a.reset_worlds(np.arange(2), [np.random.default_rng(s) for s in range(2)])
+    a.sense()
+    b = copy.deepcopy(a)
+    assert all(p is not None for p in a.world._period_plans)
+    b.world._period_plans = (None, None)  # FlightRig._run
+    rng = np.random.default_rng(1)
+    for t in range(30):
+        u = 0.2 * rng.uniform(-1, 1, (a.R, 2, a.act_dim))
+        for c in (a, b):
+            c.act(u)
+            c.evaluate()
+            c.sense()
+        for rig in ("quad", "modules"):
+            np.testing.assert_array_equal(getattr(a.world, rig).sim.state, getattr(b.world, rig).sim.state,
+                                          err_msg=f"step {t}: {rig}")
+            np.testing.assert_array_equal(getattr(a.world, rig)._gyro, getattr(b.world, rig)._gyro)
+        np.testing.assert_array_equal(a.obs, b.obs)
+    assert not a.world.docked.any()  # both rigs were stepped
+    bad = np.full((a.R, 2, 2), np.nan)
+    for c in (a, b):
+        with pytest.raises(ValueError, match="non-finite"):
+            c.world.step_motors(bad)
