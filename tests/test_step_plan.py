@@ -104,3 +104,39 @@ def test_one_call_step_bad_action_changes_nothing():
     assert env.core.step_count[0] == 0
     env.step(np.zeros(3, dtype=np.float32))  # negative control: a finite action steps
     assert env.core.step_count[0] == 1 and not np.array_equal(env.core.sim.state, state)
+
+
+def test_one_call_step_entry_points_by_ndim_and_dtype():
+    """The step's compiled entry point is kept per (ndim, dtype) of the action (called without
+    numba's dispatcher): float32 and float64 actions, 1-D (a single env) and 2-D (a small vector
+    batch), each get their own, and arrays it must not see (strided, other dtypes) take the
+    separate path; every path gives the floats of act + evaluate_sense."""
+    a, b = _twins(B, dict(action_type="thrust_torque"))
+    rng = np.random.default_rng(3)
+    kinds = [np.float32, np.float64]
+    for t in range(40):
+        act = 0.4 * rng.standard_normal(a.core.act_dim)
+        if t % 4 == 3:
+            given = np.repeat(act, 2)[::2]  # strided: not C-contiguous
+        elif t % 4 == 2:
+            given = act.astype(np.float16)
+        else:
+            given = act.astype(kinds[t % 2])
+        a.core.act_evaluate_sense(given)
+        b.core.act(np.ascontiguousarray(given))
+        b.core.evaluate_sense()
+        assert np.array_equal(a.core.obs, b.core.obs) and np.array_equal(a.core.sim.state, b.core.sim.state)
+    assert set(a.core._plan_entries) == {(1, "f"), (1, "d")}
+    # a vector batch below the parallel size (the plan's 2-D actions)
+    va, vb = (gym.make_vec(B, num_envs=3, action_type="thrust_torque") for _ in range(2))
+    va.reset(seed=4)
+    vb.reset(seed=4)
+    core_a, core_b = va.unwrapped._core, vb.unwrapped._core
+    for t in range(20):
+        act = (0.4 * rng.standard_normal((3, core_a.act_dim))).astype(kinds[t % 2])
+        core_a.act_evaluate_sense(act)
+        core_b.act(act)
+        core_b.evaluate_sense()
+        assert np.array_equal(core_a.obs, core_b.obs)
+    assert set(core_a._plan_entries) == {(2, "f"), (2, "d")}
+    assert not np.array_equal(core_a.obs[0], core_a.obs[1])  # negative control: the worlds differ

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from .. import dynamics, onboard
@@ -149,7 +150,7 @@ class FlightTaskCore:
     """
 
     # attributes that only depend on the config (restored by building the same config, not copied)
-    _STATE_CONSTANTS = ("table", "_plan", "_run_plan", "_sense")
+    _STATE_CONSTANTS = ("table", "_plan", "_run_plan", "_plan_entries", "_sense")
 
     def __init__(self, cfg: EnvConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -284,6 +285,7 @@ class FlightTaskCore:
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
         self._run_plan, self._plan = self._step_plan()
+        self._plan_entries: dict = {}  # (ndim, dtype char) -> the step's entry point (_plan_entry)
         self._sense = self._sense_plan()
 
     def _step_plan(self):
@@ -383,20 +385,44 @@ class FlightTaskCore:
         plan = self._plan
         a = actions
         # (outside reset_worlds the per-world streams are always the kernel's to draw from)
-        if plan is None or type(a) is not np.ndarray or a.dtype.char not in "fd" or not a.flags.c_contiguous:
+        if plan is None or type(a) is not np.ndarray or a.dtype.char not in "fd":
             self.act(a)
             self.evaluate_sense()
             return
-        code = self._run_plan(plan, a)
+        flags = a.flags
+        if not (flags.c_contiguous and flags.aligned):
+            self.act(a)
+            self.evaluate_sense()
+            return
+        run = self._plan_entries.get((a.ndim, a.dtype.char))
+        if run is None:
+            run = self._plan_entry(a)
+        code = run(plan, a)
         if code != _STEP_OK:
             if code == K.STEP_REFILL:  # the window's rows of the coming step first (the same rows, computed earlier)
                 self.ref_window.refill(self.step_count + 1)
-                code = self._run_plan(plan, a)
+                code = run(plan, a)
             if code != _STEP_OK:
                 self._step_error(code, a)
         if self.weather.gusts:  # the wind of the next period (nothing in this step's evaluation reads it)
             self.rig.set_wind(self.weather.step_gusts())
         self._ref_stale = False
+
+    def _plan_entry(self, a: np.ndarray):
+        """The compiled step for actions of ``a``'s ndim and dtype (C-contiguous, aligned), kept in
+        ``_plan_entries``: the build's entry point, called without numba's dispatcher, whose type
+        resolution of the plan costs about as much as a tenth of the step at one world. (The entry
+        point unboxes its arguments as its signature says: only arrays of that ndim, dtype and
+        layout may reach it, which act_evaluate_sense checks.)"""
+        run, key = self._run_plan, (a.ndim, a.dtype.char)
+        sig = (numba.typeof(self._plan), numba.typeof(a))
+        try:
+            run.compile(sig)
+            entry = run.overloads[sig].entry_point
+        except (AttributeError, KeyError):  # pragma: no cover - another numba: its dispatcher then
+            entry = run
+        self._plan_entries[key] = entry
+        return entry
 
     def _step_error(self, code: int, a: np.ndarray) -> None:
         """Raise what the separate path raises for the step kernel's ``code``."""
