@@ -126,7 +126,7 @@ def test_one_call_step_entry_points_by_ndim_and_dtype():
         b.core.act(np.ascontiguousarray(given))
         b.core.evaluate_sense()
         assert np.array_equal(a.core.obs, b.core.obs) and np.array_equal(a.core.sim.state, b.core.sim.state)
-    assert set(a.core._plan_entries) == {(1, "f"), (1, "d")}
+    assert set(a.core._plan_entries[1]) == {np.dtype(np.float32), np.dtype(np.float64)}
     # a vector batch below the parallel size (the plan's 2-D actions)
     va, vb = (gym.make_vec(B, num_envs=3, action_type="thrust_torque") for _ in range(2))
     va.reset(seed=4)
@@ -138,5 +138,5 @@ def test_one_call_step_entry_points_by_ndim_and_dtype():
         core_b.act(act)
         core_b.evaluate_sense()
         assert np.array_equal(core_a.obs, core_b.obs)
-    assert set(core_a._plan_entries) == {(2, "f"), (2, "d")}
+    assert set(core_a._plan_entries[2]) == {np.dtype(np.float32), np.dtype(np.float64)}
     assert not np.array_equal(core_a.obs[0], core_a.obs[1])  # negative control: the worlds differ

@@ -285,7 +285,7 @@ class FlightTaskCore:
         self.world_params: list[BicopterParams | QuadParams] = [p] * n
         self.world_sensors: list[SensorParams] = [cfg.sensors] * n
         self._run_plan, self._plan = self._step_plan()
-        self._plan_entries: dict = {}  # (ndim, dtype char) -> the step's entry point (_plan_entry)
+        self._plan_entries = ({}, {}, {})  # [ndim][dtype] -> the step's entry point (_plan_entry)
         self._sense = self._sense_plan()
 
     def _step_plan(self):
@@ -385,18 +385,17 @@ class FlightTaskCore:
         plan = self._plan
         a = actions
         # (outside reset_worlds the per-world streams are always the kernel's to draw from)
-        if plan is None or type(a) is not np.ndarray or a.dtype.char not in "fd":
-            self.act(a)
-            self.evaluate_sense()
-            return
-        flags = a.flags
-        if not (flags.c_contiguous and flags.aligned):
-            self.act(a)
-            self.evaluate_sense()
-            return
-        run = self._plan_entries.get((a.ndim, a.dtype.char))
+        run = None
+        if plan is not None and type(a) is np.ndarray and a.ndim <= 2:
+            flags = a.flags
+            if flags.c_contiguous and flags.aligned:
+                run = self._plan_entries[a.ndim].get(a.dtype)
+                if run is None and a.dtype.char in "fd":
+                    run = self._plan_entry(a)
         if run is None:
-            run = self._plan_entry(a)
+            self.act(a)
+            self.evaluate_sense()
+            return
         code = run(plan, a)
         if code != _STEP_OK:
             if code == K.STEP_REFILL:  # the window's rows of the coming step first (the same rows, computed earlier)
@@ -410,18 +409,18 @@ class FlightTaskCore:
 
     def _plan_entry(self, a: np.ndarray):
         """The compiled step for actions of ``a``'s ndim and dtype (C-contiguous, aligned), kept in
-        ``_plan_entries``: the build's entry point, called without numba's dispatcher, whose type
+        ``_plan_entries[ndim][dtype]``: the build's entry point, called without numba's dispatcher, whose type
         resolution of the plan costs about as much as a tenth of the step at one world. (The entry
         point unboxes its arguments as its signature says: only arrays of that ndim, dtype and
         layout may reach it, which act_evaluate_sense checks.)"""
-        run, key = self._run_plan, (a.ndim, a.dtype.char)
+        run = self._run_plan
         sig = (numba.typeof(self._plan), numba.typeof(a))
         try:
             run.compile(sig)
             entry = run.overloads[sig].entry_point
         except (AttributeError, KeyError):  # pragma: no cover - another numba: its dispatcher then
             entry = run
-        self._plan_entries[key] = entry
+        self._plan_entries[a.ndim][a.dtype] = entry
         return entry
 
     def _step_error(self, code: int, a: np.ndarray) -> None:
