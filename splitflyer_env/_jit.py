@@ -31,7 +31,7 @@ import warnings
 import numba as nb
 from numba.core import event as _nb_event
 
-__all__ = ["jit", "CACHE_ENABLED", "CACHE_PROBLEM", "JitCacheWarning", "cache_location"]
+__all__ = ["jit", "entry_point", "CACHE_ENABLED", "CACHE_PROBLEM", "JitCacheWarning", "cache_location"]
 
 _log = logging.getLogger("splitflyer_env")
 
@@ -143,3 +143,19 @@ try:
     _nb_event.register("numba:compile", _FirstCompileNotice())
 except Exception:  # pragma: no cover - numba without the event API: no notice, nothing else changes
     pass
+
+
+def entry_point(dispatcher, *args):
+    """``dispatcher``'s build for exactly the numba types of ``args`` (compiled, or loaded from the
+    cache, now), to be called without numba's dispatcher, whose type resolution costs about 2 k
+    instructions a call plus about 0.7 k per array argument (more for a StructRef plan): as much
+    as a small kernel's work at one world. The entry point unboxes its arguments as its signature
+    says and checks their dtype only, not their ndim or layout: call it only with arguments of
+    exactly these types (the engine's own arrays and plans; a caller checks anything else).
+    Returns the dispatcher itself where this numba has no such entry point."""
+    sig = tuple(nb.typeof(a) for a in args)
+    try:
+        dispatcher.compile(sig)
+        return dispatcher.overloads[sig].entry_point
+    except (AttributeError, KeyError):  # pragma: no cover - another numba's internals: its dispatcher then
+        return dispatcher

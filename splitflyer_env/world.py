@@ -41,7 +41,7 @@ from numba.core import types
 from numba.experimental import structref
 
 from . import dynamics, onboard
-from ._jit import jit
+from ._jit import entry_point, jit
 from .dock import LatchParams, dock_module_states, latch_conditions, redocked_params
 from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM
@@ -77,7 +77,7 @@ class SplitFlyerWorld:
     # scratch of the downwash kernel and of the compiled measure (written whole before it is read), and the
     # measure kernel's argument tuples (the rigs' and the world's own arrays, never rebound)
     _STATE_CONSTANTS = ("_dw_out", "_ms_scratch", "_ms_all", "_ms_sel", "_ms_quad", "_ms_modules", "_ms_out",
-                        "_ms_plan", "_period_plans")
+                        "_ms_plan", "_period_plans", "_entries")
 
     def __init__(self, params: QuadParams | None = None, num_robots: int = 1, rates: RateConfig | None = None,
                  sensors: SensorParams | None = None, quad_rng=None, module_rng=None,
@@ -133,6 +133,7 @@ class SplitFlyerWorld:
         otherwise (None) :meth:`measure` samples through :meth:`FlightRig.measure`."""
         R, M = self.num_robots, N_MODULES * self.num_robots
         self._ms_quad = self._ms_modules = self._ms_plan = None
+        self._entries = {}  # the plan runners' entry points (_jit.entry_point), made at their first call
         # each rig's control period (FlightRig._run) with its arguments held once, where its kernel
         # draws its own noise and runs serially (a small batch: there the unboxing costs most)
         self._period_plans = tuple(
@@ -161,6 +162,7 @@ class SplitFlyerWorld:
         state = dict(self.__dict__)
         state.pop("_ms_plan", None)
         state.pop("_period_plans", None)
+        state.pop("_entries", None)
         return state
 
     def __setstate__(self, state) -> None:
@@ -520,8 +522,8 @@ class SplitFlyerWorld:
         if u.shape != (R, N_MODULES, 2):
             raise ValueError(f"motor_cmd must have shape {(R, N_MODULES, 2)}, got {u.shape}")
         qp, mp = self._period_plans
-        return self._run(_rig_period, (self.quad, qp, onboard.MODE_MOTORS, u.reshape(R, 4)), _rig_period,
-                         (self.modules, mp, onboard.MODE_MOTORS, u.reshape(N_MODULES * R, 2)))
+        return self._run(_rig_period, (self.quad, qp, onboard.MODE_MOTORS, u.reshape(R, 4), self._entries), _rig_period,
+                         (self.modules, mp, onboard.MODE_MOTORS, u.reshape(N_MODULES * R, 2), self._entries))
 
     def step_split_thrust_torque(self, motor_cmd, total_thrust, tau_d) -> np.ndarray:
         """Docked robots: motor commands (R, 2, 2); split modules: the paper's ground-station
@@ -529,7 +531,8 @@ class SplitFlyerWorld:
         motor thrusts on board at every tick from the module's own psi."""
         u = np.ascontiguousarray(motor_cmd, dtype=float)
         R = self.num_robots
-        return self._run(_rig_period, (self.quad, self._period_plans[0], onboard.MODE_MOTORS, u.reshape(R, 4)),
+        return self._run(_rig_period, (self.quad, self._period_plans[0], onboard.MODE_MOTORS, u.reshape(R, 4),
+                                       self._entries),
                          self.modules.step_thrust_torque, (np.reshape(total_thrust, -1), np.reshape(tau_d, (-1, 2))))
 
     def step_onboard(self, quad_law, module_law) -> np.ndarray:
@@ -564,7 +567,10 @@ class SplitFlyerWorld:
         # (the floats FlightRig.measure draws; inside a reset's resetting() block they may not)
         plan = self._ms_plan
         if plan is not None and self.quad.rng.streams() is not None and self.modules.rng.streams() is not None:
-            run_measure_plan(plan, sel)
+            run = self._entries.get("measure")
+            if run is None:
+                run = self._entries["measure"] = entry_point(run_measure_plan, plan, sel)
+            run(plan, sel)
             return self._views
         qsel = self.docked & (sel != 0)
         msel = (self.modules.sim.active != 0) & np.repeat(sel != 0, N_MODULES)
@@ -823,14 +829,18 @@ def run_rig_period_plan(p, mode, u):
                                  p.acc_bias, p.board_pos, p.v_prev, p.w_prev, p.accel, p.q_est, p.integral, p.streams)
 
 
-def _rig_period(rig: FlightRig, plan, mode: int, u: np.ndarray) -> None:
-    """``rig``'s control period on the command ``u`` (C-contiguous, the rig's command shape), as
-    :meth:`FlightRig._run`: through its plan where the kernel may draw from the per-world streams
-    (not inside a reset's resetting block), the same errors."""
+def _rig_period(rig: FlightRig, plan, mode: int, u: np.ndarray, entries: dict) -> None:
+    """``rig``'s control period on the command ``u`` (C-contiguous float64, the rig's command
+    shape), as :meth:`FlightRig._run`: through its plan where the kernel may draw from the
+    per-world streams (not inside a reset's resetting block), the same errors. ``entries``: the
+    world's entry points, where the plan runner's is kept (by the plan)."""
     if plan is None or rig.rng.streams() is None:
         rig._run(mode, u)
         return
-    n_bad = run_rig_period_plan(plan, mode, u)
+    run = entries.get(id(plan))
+    if run is None:
+        run = entries[id(plan)] = entry_point(run_rig_period_plan, plan, mode, u)
+    n_bad = run(plan, mode, u)
     if n_bad:
         if n_bad < 0:
             raise ValueError(f"command contains non-finite values: {u[~np.isfinite(u)][:4]}")

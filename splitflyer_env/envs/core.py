@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from .. import dynamics, onboard
+from .._jit import entry_point
 from .._snapshot import capture, restore
 from ..controllers import firmware as FW
 from ..controllers.stack import ModuleFlightSoftware, _default_map
@@ -413,13 +413,7 @@ class FlightTaskCore:
         resolution of the plan costs about as much as a tenth of the step at one world. (The entry
         point unboxes its arguments as its signature says: only arrays of that ndim, dtype and
         layout may reach it, which act_evaluate_sense checks.)"""
-        run = self._run_plan
-        sig = (numba.typeof(self._plan), numba.typeof(a))
-        try:
-            run.compile(sig)
-            entry = run.overloads[sig].entry_point
-        except (AttributeError, KeyError):  # pragma: no cover - another numba: its dispatcher then
-            entry = run
+        entry = entry_point(self._run_plan, self._plan, a)
         self._plan_entries[a.ndim][a.dtype] = entry
         return entry
 

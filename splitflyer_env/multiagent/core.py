@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._args import Arg, table
+from .._jit import entry_point
 from .._snapshot import capture, restore
 from ..controllers import firmware as FW
 from ..controllers.bicopter import BicopterGains
@@ -352,7 +353,8 @@ class MultiAgentTaskCore:
                         "_due", "_gone", "_tick_in", "_fw_offs", "_fw_quad_args", "_fw_module_args", "_yaw0",
                         "_no_ref", "_no_body", "_la_ref", "_la_pos", "_docked_u8",
                         # the kernels' plans (their fixed arguments: views of the state, see _plans) and runners
-                        "_act_plan", "_evaluate_plan", "_observe_plan", "_run_evaluate", "_run_observe", "_ground")
+                        "_act_plan", "_evaluate_plan", "_observe_plan", "_run_evaluate", "_run_observe", "_ground",
+                        "_entries")
 
     def __init__(self, cfg: MultiAgentConfig, num_worlds: int):
         if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
@@ -539,6 +541,9 @@ class MultiAgentTaskCore:
         self._act_plan = PL.new_act_plan(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, self.done,
                                          self.req_channel, self._due, self.cs, self.mixer, self.action, self._motors,
                                          self._thrust, self._tau)
+        # the plan runners' entry points (_jit.entry_point), made at their first call: for the arguments
+        # of fixed types only (the plans and the core's own arrays)
+        self._entries = {}
         big = R >= PARALLEL_MIN_WORLDS  # this batch size's builds (serial below PARALLEL_MIN_WORLDS robots)
         self._run_evaluate = PL.run_evaluate_parallel if big else PL.run_evaluate_serial
         self._run_observe = PL.run_observe_parallel if big else PL.run_observe_serial
@@ -799,7 +804,13 @@ class MultiAgentTaskCore:
         # the split schedule / requests happen at the start of the period (before the action map,
         # which depends on the mode); one compiled pass finds the robots due and, if none is, maps
         # the actions (the ground schedule puts split modules on their platforms first)
-        if self._ground or PL.run_act_plan(self._act_plan, actions):
+        if actions.ndim == 3:  # (R, 2, act_dim) float64: the entry point's types
+            run = self._entries.get("act")
+            if run is None:
+                run = self._entries["act"] = entry_point(PL.run_act_plan, self._act_plan, actions)
+        else:
+            run = PL.run_act_plan
+        if self._ground or run(self._act_plan, actions):
             if KN.split_due(self.step_count, self.K, self.dt, self._docked_u8, self.split_at, actions, done,
                             self.req_channel, self._due):
                 self._split(np.flatnonzero(self._due))
@@ -877,7 +888,11 @@ class MultiAgentTaskCore:
         terminated = np.empty((R, N_MODULES), dtype=bool)
         truncated = np.empty((R, N_MODULES), dtype=bool)
         # references, collisions, terms, the re-docking bonus, the flags and the done latch in one compiled pass
-        n_gone = self._run_evaluate(self._evaluate_plan, self._nonfinite, terminated, truncated)
+        run = self._entries.get("evaluate")
+        if run is None:
+            run = self._entries["evaluate"] = entry_point(self._run_evaluate, self._evaluate_plan, self._nonfinite,
+                                                          terminated, truncated)
+        n_gone = run(self._evaluate_plan, self._nonfinite, terminated, truncated)
         self.reward = self._terms[..., T_REWARD]
         self.terminated = terminated
         self.truncated = truncated
@@ -952,7 +967,14 @@ class MultiAgentTaskCore:
                 self._run_baseline(meas, self._ref_now, None if worlds is None else robots)
         # agents done before this step get no further observations (kept inert at 0); an agent
         # that ended in this step still sees its final observation
-        self._run_observe(self._observe_plan, robots, self.terminated, self.truncated, ref_src)
+        if worlds is None:  # every robot: the arguments of fixed types (robots_of's may be of others)
+            run = self._entries.get("observe")
+            if run is None:
+                run = self._entries["observe"] = entry_point(self._run_observe, self._observe_plan, robots,
+                                                             self.terminated, self.truncated, ref_src)
+        else:
+            run = self._run_observe
+        run(self._observe_plan, robots, self.terminated, self.truncated, ref_src)
 
     def _hold(self, meas: Measurement) -> None:
         """Keep a copy of this sense's module views (every row: the world recomputes them all) for
