@@ -36,6 +36,7 @@ Modelling statements (documented choices):
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 from numba.core import types
 from numba.experimental import structref
@@ -44,7 +45,7 @@ from . import dynamics, onboard
 from ._jit import entry_point, jit
 from .dock import LatchParams, dock_module_states, latch_conditions, redocked_params
 from .downwash import arena_downwash, downwash_forces
-from .dynamics import STATE_DIM
+from .dynamics import STATE_DIM, _clone
 from .onboard import control_period_serial
 from .params import AIR_DENSITY, QuadParams, RateConfig
 from .rig import FlightRig, Measurement
@@ -569,7 +570,8 @@ class SplitFlyerWorld:
         if plan is not None and self.quad.rng.streams() is not None and self.modules.rng.streams() is not None:
             run = self._entries.get("measure")
             if run is None:
-                run = self._entries["measure"] = entry_point(run_measure_plan, plan, sel)
+                runner = run_measure_plan_parallel if self.num_robots >= dynamics.PARALLEL_MIN_WORLDS else run_measure_plan
+                run = self._entries["measure"] = entry_point(runner, plan, sel)
             run(plan, sel)
             return self._views
         qsel = self.docked & (sel != 0)
@@ -706,27 +708,36 @@ def _sample_rows(rows, n, x, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_y
             buf[w, b_psi + b] = psi[w, b]
 
 
-@_jit
-def measure_views(sel, docked, active_m,
-                  qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw, q_last_pos, q_vel, q_fresh,
-                  q_gyro, q_streams,
-                  mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel, m_fresh,
-                  m_gyro, m_streams,
-                  rows, msel, noise, o_pos, o_rot, o_xi, o_psi,
-                  qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi):
+SAMPLE_BLOCK = 32  # bodies per task of the parallel measure
+
+
+def _measure_views_impl(sel, docked, active_m,
+                        qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw, q_last_pos, q_vel,
+                        q_fresh, q_gyro, q_streams,
+                        mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel,
+                        m_fresh, m_gyro, m_streams,
+                        rows, msel, noise, o_pos, o_rot, o_xi, o_psi,
+                        qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi):
     """:meth:`SplitFlyerWorld.measure` in one call: the docked bodies of the robots ``sel`` (R,)
     and the simulated modules (``active_m`` (2R,)) of those robots sampled, each rig drawing from
     its per-world streams, their samples kept (``qbuf``, ``mbuf``), then every module's view
-    (:func:`module_views`). ``rows`` ... ``o_psi``: scratch of 2R rows (``msel``: the module rows sampled)."""
+    (:func:`module_views`). ``rows`` ... ``o_psi``: scratch of 2R rows (``msel``: the module rows sampled).
+
+    Bodies in blocks of ``SAMPLE_BLOCK``, then robots in such blocks (a ``prange`` in the parallel
+    build, :func:`measure_views_parallel`): no body reads another's rows, so every body gets the
+    floats of one pass."""
     R = docked.shape[0]
     n = 0
     for r in range(R):
         if docked[r] and sel[r] != 0:
             rows[n] = r
             n += 1
-    _sample_rows(rows, n, qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw, q_last_pos, q_vel,
-                 q_fresh, q_gyro, q_streams, noise, o_pos, o_rot, o_xi, o_psi, qbuf, QB_POS, QB_VEL, QB_ROT, QB_GYRO,
-                 QB_PSI)
+    for c in nb.prange((n + SAMPLE_BLOCK - 1) // SAMPLE_BLOCK):
+        lo = c * SAMPLE_BLOCK
+        hi = min(n, lo + SAMPLE_BLOCK)
+        _sample_rows(rows[lo:hi], hi - lo, qx, q_sp, q_heads, q_pos_buf, q_rot_buf, q_psi_hist, q_psi, q_board_yaw,
+                     q_last_pos, q_vel, q_fresh, q_gyro, q_streams, noise[lo:hi], o_pos[lo:hi], o_rot[lo:hi],
+                     o_xi[lo:hi], o_psi[lo:hi], qbuf, QB_POS, QB_VEL, QB_ROT, QB_GYRO, QB_PSI)
     n = 0
     for w in range(2 * R):
         on = active_m[w] != 0 and sel[w // 2] != 0
@@ -734,10 +745,21 @@ def measure_views(sel, docked, active_m,
         if on:
             rows[n] = w
             n += 1
-    _sample_rows(rows, n, mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw, m_last_pos, m_vel,
-                 m_fresh, m_gyro, m_streams, noise, o_pos, o_rot, o_xi, o_psi, mbuf, MB_POS, MB_VEL, MB_ROT, MB_GYRO,
-                 MB_PSI)
-    module_views(docked, msel, qbuf, mbuf, module_rot, pos, vel, rot, xi, gyro, psi)
+    for c in nb.prange((n + SAMPLE_BLOCK - 1) // SAMPLE_BLOCK):
+        lo = c * SAMPLE_BLOCK
+        hi = min(n, lo + SAMPLE_BLOCK)
+        _sample_rows(rows[lo:hi], hi - lo, mx, m_sp, m_heads, m_pos_buf, m_rot_buf, m_psi_hist, m_psi, m_board_yaw,
+                     m_last_pos, m_vel, m_fresh, m_gyro, m_streams, noise[lo:hi], o_pos[lo:hi], o_rot[lo:hi],
+                     o_xi[lo:hi], o_psi[lo:hi], mbuf, MB_POS, MB_VEL, MB_ROT, MB_GYRO, MB_PSI)
+    for c in nb.prange((R + SAMPLE_BLOCK - 1) // SAMPLE_BLOCK):
+        lo = c * SAMPLE_BLOCK
+        hi = min(R, lo + SAMPLE_BLOCK)
+        module_views(docked[lo:hi], msel[2 * lo:2 * hi], qbuf[lo:hi], mbuf[2 * lo:2 * hi], module_rot, pos[lo:hi],
+                     vel[lo:hi], rot[lo:hi], xi[lo:hi], gyro[lo:hi], psi[lo:hi])
+
+
+measure_views = jit()(_clone(_measure_views_impl, "measure_views"))
+measure_views_parallel = jit(parallel=True)(_clone(_measure_views_impl, "measure_views_parallel"))
 
 
 # measure_views' arguments after ``sel``, in its order (SplitFlyerWorld._ms_plan)
@@ -787,6 +809,17 @@ def run_measure_plan(p, sel):
                   p.m_pos_buf, p.m_rot_buf, p.m_psi_hist, p.m_psi, p.m_board_yaw, p.m_last_pos, p.m_vel, p.m_fresh,
                   p.m_gyro, p.m_streams, p.rows, p.msel, p.noise, p.o_pos, p.o_rot, p.o_xi, p.o_psi, p.qbuf, p.mbuf,
                   p.module_rot, p.pos, p.vel, p.rot, p.xi, p.gyro, p.psi)
+
+
+@_jit
+def run_measure_plan_parallel(p, sel):
+    """:func:`run_measure_plan` through the parallel build (a batch of ``PARALLEL_MIN_WORLDS`` robots or more)."""
+    measure_views_parallel(sel, p.docked, p.active_m, p.qx, p.q_sp, p.q_heads, p.q_pos_buf, p.q_rot_buf, p.q_psi_hist,
+                           p.q_psi, p.q_board_yaw, p.q_last_pos, p.q_vel, p.q_fresh, p.q_gyro, p.q_streams, p.mx,
+                           p.m_sp, p.m_heads, p.m_pos_buf, p.m_rot_buf, p.m_psi_hist, p.m_psi, p.m_board_yaw,
+                           p.m_last_pos, p.m_vel, p.m_fresh, p.m_gyro, p.m_streams, p.rows, p.msel, p.noise, p.o_pos,
+                           p.o_rot, p.o_xi, p.o_psi, p.qbuf, p.mbuf, p.module_rot, p.pos, p.vel, p.rot, p.xi, p.gyro,
+                           p.psi)
 
 
 # FlightRig._fast_period: the rig's control-period arguments after mode and command, in their order
