@@ -982,17 +982,10 @@ def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
 
     The worlds off their launch platform are stepped together, vectorised across them, when there
     are at least ``SOA_MIN_LANES`` of them; every other world is handed to :func:`step_world`.
-    Either way each world gets the same floats. (:func:`block_lanes`, :func:`block_load` and
-    :func:`block_steps`: a caller stepping the same block several times loads it once.)
+    Either way each world gets the same floats. (The composition of :func:`block_lanes`,
+    :func:`block_load` and :func:`block_steps`, which the batch kernels call themselves with their
+    block's scratch: a caller stepping the same block several times loads it once.)
     """
-    nl = 0
-    for m in range(nw):
-        nl += plat[ws[m], PL_ON] <= 0.0
-    if nl < SOA_MIN_LANES:  # (no allocation on this path: a single env steps one world here)
-        for m in range(nw):
-            w = ws[m]
-            step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
-        return
     idx = np.empty(2 * BLOCK, dtype=np.int64)
     lane, on_lane = idx[:BLOCK], idx[BLOCK:]
     nl = block_lanes(ws, nw, x, feet, plat, lane, on_lane)
@@ -1220,10 +1213,14 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
         return -1
     n = x.shape[0]
     for b in nb.prange((n + BLOCK - 1) // BLOCK):
-        S, ws, _, _ = block_scratch(n)
+        S, ws, lane, on_lane = block_scratch(n)
         nw = block_worlds(b, n, active, status, diag, ws)
-        if nw > 0:
-            step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S)
+        if nw == 0:
+            continue
+        nl = block_lanes(ws, nw, x, feet, plat, lane, on_lane)
+        if nl > 0:
+            block_load(lane, x, wp, ext, S)
+        block_steps(ws, nw, lane, on_lane, nl, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S)
     return count_nonfinite(status)
 
 
