@@ -1,8 +1,8 @@
 """The one numba decorator of the package: on-disk caching when possible, in memory otherwise.
 
 Every compiled function of :mod:`splitflyer_env` is built with :func:`jit`. The kernels compile
-on their **first call** (about 10 s for an env on 2 cores, once per machine): numba writes the
-machine code to its on-disk cache and later processes load it in well under a second.
+on their **first call** (on 2 cores about 30 s for a single env, one to two minutes more for the
+parallel builds; once per machine): numba writes the machine code to its on-disk cache and later processes load it in well under a second.
 
 Where the cache lives (numba's own rules, first that is writable):
 
@@ -74,7 +74,7 @@ def cache_location() -> str | None:
 def _warn_no_cache(reason: str) -> None:
     warnings.warn(
         "splitflyer_env: numba's on-disk cache is unavailable, so the kernels compile in memory at "
-        f"every start (about 10 s at first use in each process). Reason: {reason}. "
+        f"every start (about 30 s at first use in each process, more for vector envs). Reason: {reason}. "
         "Fix: set NUMBA_CACHE_DIR to a writable directory (e.g. export NUMBA_CACHE_DIR=/tmp/numba-cache), "
         "or make the package's __pycache__ or ~/.cache writable.",
         JitCacheWarning,
@@ -128,10 +128,10 @@ class _FirstCompileNotice(_nb_event.Listener):
         self.done = True
         if CACHE_ENABLED:
             where = f"cached in {_CACHE_PATH} afterwards" if _CACHE_PATH else "cached on disk afterwards"
-            _log.warning("splitflyer_env: compiling the numba kernels on first use (about 10 s, once; %s)", where)
+            _log.warning("splitflyer_env: compiling the numba kernels on first use (about 30 s for a single env, one to two minutes more for a vector env; once; %s)", where)
         else:
             _log.warning(
-                "splitflyer_env: compiling the numba kernels in memory (about 10 s, in every process: "
+                "splitflyer_env: compiling the numba kernels in memory (about 30 s for a single env, in every process: "
                 "no on-disk cache, see the JitCacheWarning; set NUMBA_CACHE_DIR to a writable directory)"
             )
 

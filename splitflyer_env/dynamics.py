@@ -977,6 +977,33 @@ def block_load(lane, x, wp, ext, S):
 
 
 @_jit
+def no_lanes(ws, nw, x, feet, plat, lane, on_lane):
+    """:func:`block_lanes` of a build for batches below ``SOA_MIN_LANES`` worlds: 0, nothing written."""
+    return 0
+
+
+@_jit
+def no_load(lane, x, wp, ext, S):
+    """:func:`block_load` of a build without lanes: never called (no lanes), nothing read."""
+
+
+@_jit
+def worlds_alone(ws, nw, lane, on_lane, nl, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
+    """:func:`block_steps` without lanes: :func:`step_world` for each of the worlds ``ws[:nw]``."""
+    for m in range(nw):
+        w = ws[m]
+        step_world(w, x[w], u[w], n_steps, wp, gp, feet, ext, plat, diag, status)
+
+
+# The block functions of a build for batches of fewer than SOA_MIN_LANES worlds (the single env,
+# one arena), where block_lanes always returns 0: _clone(..., **WORLD_AT_A_TIME) of a kernel that
+# steps blocks gives the same floats without the lanes' code, whose compilation (LLVM vectorising
+# the lane loops, again in every kernel that calls them) is about three quarters of a single
+# env's first step on a cold cache.
+WORLD_AT_A_TIME = dict(block_lanes=no_lanes, block_load=no_load, block_steps=worlds_alone)
+
+
+@_jit
 def step_block(ws, nw, x, u, n_steps, wp, gp, feet, ext, plat, diag, status, S):
     """:func:`step_world` for each of the worlds ``ws[:nw]`` (nw <= BLOCK; ``S``: (SOA_SIZE,) scratch).
 
@@ -1224,9 +1251,12 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
     return count_nonfinite(status)
 
 
-def _clone(fn, name):
-    """A copy of ``fn`` under another name, so numba's on-disk cache keeps two builds apart."""
-    clone = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+def _clone(fn, name, **rebind):
+    """A copy of ``fn`` under another name, so numba's on-disk cache keeps two builds apart.
+    ``rebind``: globals the copy sees in place of its module's (numba resolves a global once, at
+    compile time), e.g. :data:`WORLD_AT_A_TIME`'s block functions for a build without lanes."""
+    globals_ = {**fn.__globals__, **rebind} if rebind else fn.__globals__
+    clone = types.FunctionType(fn.__code__, globals_, name, fn.__defaults__, fn.__closure__)
     clone.__qualname__ = name
     clone.__doc__ = fn.__doc__
     return clone

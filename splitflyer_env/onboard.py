@@ -19,6 +19,8 @@ from .dynamics import (
     BLOCK,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_MIN_LANES,
+    WORLD_AT_A_TIME,
     _clone,
     block_lanes,
     block_load,
@@ -100,11 +102,16 @@ control_period_serial = jit()(
 control_period_parallel = jit(parallel=True)(
     _clone(_control_period_impl, "control_period_parallel")
 )
+# for batches of fewer than SOA_MIN_LANES worlds (the single env's and one arena's plans)
+control_period_alone = jit()(_clone(_control_period_impl, "control_period_alone", **WORLD_AT_A_TIME))
 
 
 def control_period_kernel(num_worlds: int):
     """The build of :func:`_control_period_impl` for a batch of ``num_worlds`` (parallel from
-    ``PARALLEL_MIN_WORLDS``): a caller with a fixed batch picks it once."""
+    ``PARALLEL_MIN_WORLDS``; below ``SOA_MIN_LANES``, the build without the lanes' code): a caller
+    with a fixed batch picks it once."""
+    if num_worlds < SOA_MIN_LANES:
+        return control_period_alone
     return control_period_parallel if num_worlds >= PARALLEL_MIN_WORLDS else control_period_serial
 
 

@@ -178,6 +178,7 @@ class FlightRig:
         # cost is call overhead). With per-world streams (``rng.streams()``, the envs' noise) the
         # kernels draw their own noise into these blocks, the floats of the blocks drawn here.
         self._parallel = n >= dynamics.PARALLEL_MIN_WORLDS
+        self._alone = n < dynamics.SOA_MIN_LANES  # no block of the batch has lanes (onboard.control_period_alone)
         self._ticks = self.rates.onboard_per_control
         self._subs = self.rates.substeps_per_onboard
         self._est_on = np.uint8(self._onboard_att)
@@ -451,7 +452,10 @@ class FlightRig:
         """One control period on the command ``u_in`` (``mode``: :mod:`~splitflyer_env.onboard`'s
         ``MODE_*``; a C-contiguous float64 array of the mode's shape, not checked here)."""
         sim = self.sim
-        kernel = onboard.control_period_parallel if self._parallel else onboard.control_period_serial
+        if self._parallel:
+            kernel = onboard.control_period_parallel
+        else:
+            kernel = onboard.control_period_alone if self._alone else onboard.control_period_serial
         if self._streams() is not None:
             n_bad = kernel(mode, u_in, *self._fast_period)
         else:

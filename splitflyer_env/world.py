@@ -46,7 +46,7 @@ from ._jit import entry_point, jit
 from .dock import LatchParams, dock_module_states, latch_conditions, redocked_params
 from .downwash import arena_downwash, downwash_forces
 from .dynamics import STATE_DIM, _clone
-from .onboard import control_period_serial
+from .onboard import control_period_alone, control_period_serial
 from .params import AIR_DENSITY, QuadParams, RateConfig
 from .rig import FlightRig, Measurement
 from .sensors import SP_DELAY, SensorParams, mocap_measure
@@ -862,6 +862,11 @@ def run_rig_period_plan(p, mode, u):
                                  p.acc_bias, p.board_pos, p.v_prev, p.w_prev, p.accel, p.q_est, p.integral, p.streams)
 
 
+# for rigs of fewer than SOA_MIN_LANES worlds (one arena): the control period without the lanes' code
+run_rig_period_plan_alone = _jit(_clone(run_rig_period_plan.py_func, "run_rig_period_plan_alone",
+                                        control_period_serial=control_period_alone))
+
+
 def _rig_period(rig: FlightRig, plan, mode: int, u: np.ndarray, entries: dict) -> None:
     """``rig``'s control period on the command ``u`` (C-contiguous float64, the rig's command
     shape), as :meth:`FlightRig._run`: through its plan where the kernel may draw from the
@@ -872,7 +877,8 @@ def _rig_period(rig: FlightRig, plan, mode: int, u: np.ndarray, entries: dict) -
         return
     run = entries.get(id(plan))
     if run is None:
-        run = entries[id(plan)] = entry_point(run_rig_period_plan, plan, mode, u)
+        runner = run_rig_period_plan_alone if rig._alone else run_rig_period_plan
+        run = entries[id(plan)] = entry_point(runner, plan, mode, u)
     n_bad = run(plan, mode, u)
     if n_bad:
         if n_bad < 0:

@@ -46,7 +46,9 @@ from ..dynamics import (
     BLOCK,
     GP_G,
     PARALLEL_MIN_WORLDS,
+    SOA_MIN_LANES,
     STATUS_NONFINITE,
+    WORLD_AT_A_TIME,
     _clone,
     block_lanes,
     block_load,
@@ -682,9 +684,15 @@ def _firmware_period_impl(x, noise, n_ticks, n_sub, sp, bias, gyro, psi, wp, gp,
 
 firmware_period_serial = jit()(_clone(_firmware_period_impl, "firmware_period_serial"))
 firmware_period_parallel = jit(parallel=True)(_clone(_firmware_period_impl, "firmware_period_parallel"))
+# for batches of fewer than SOA_MIN_LANES worlds (the single env's plans)
+firmware_period_alone = jit()(_clone(_firmware_period_impl, "firmware_period_alone", **WORLD_AT_A_TIME))
 
 
 def firmware_period(*args) -> int:
-    """:func:`_firmware_period_impl`, the parallel kernel from ``PARALLEL_MIN_WORLDS`` worlds."""
-    kernel = firmware_period_parallel if args[0].shape[0] >= PARALLEL_MIN_WORLDS else firmware_period_serial
+    """:func:`_firmware_period_impl`, the parallel kernel from ``PARALLEL_MIN_WORLDS`` worlds, the
+    build without the lanes' code below ``SOA_MIN_LANES``."""
+    n = args[0].shape[0]
+    if n < SOA_MIN_LANES:
+        return firmware_period_alone(*args)
+    kernel = firmware_period_parallel if n >= PARALLEL_MIN_WORLDS else firmware_period_serial
     return kernel(*args)

@@ -20,9 +20,16 @@ import numba as nb
 import numpy as np
 
 from .._jit import jit
-from ..controllers.firmware import F_RES, firmware_period_serial, ground_tick_check, ground_tick_rows, quad_ground_ticks
+from ..controllers.firmware import (
+    F_RES,
+    firmware_period_alone,
+    firmware_period_serial,
+    ground_tick_check,
+    ground_tick_rows,
+    quad_ground_ticks,
+)
 from ..dynamics import STATUS_NONFINITE, _clone
-from ..onboard import MODE_THRUST_TORQUE, control_period_serial
+from ..onboard import MODE_THRUST_TORQUE, control_period_alone, control_period_serial
 from ..sensors import mocap_measure
 from ..task.observation import module_obs
 from ..task.safety import GEOFENCE_MARGIN, GEOFENCE_RATE, TUBE, TUBE_LOOKAHEAD, geofence_inplace, tube_inplace
@@ -525,6 +532,14 @@ def step_baseline(a, scale, offset, base, action, prepared, step, u,
 # =============================================================================== the vector env's step outputs
 INFO_FLOAT_COLS = (EV_TRACK, EV_EFFORT, EV_TILT, EV_POS_ERR)  # the vector env's float infos, in its key order
 INFO_BOOL_COLS = (EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE)
+
+
+# the builds of the two steps for batches of fewer than SOA_MIN_LANES worlds (the single env):
+# the control periods without the lanes' code (dynamics.WORLD_AT_A_TIME), the same floats
+step_period_alone = jit()(_clone(step_period.py_func, "step_period_alone", control_period_serial=control_period_alone))
+step_baseline_alone = jit()(_clone(step_baseline.py_func, "step_baseline_alone",
+                                   control_period_serial=control_period_alone,
+                                   firmware_period_serial=firmware_period_alone))
 
 
 @_jit

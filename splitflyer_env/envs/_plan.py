@@ -16,7 +16,8 @@ from numba.core import types
 from numba.experimental import structref
 
 from .._jit import jit
-from ._kernels import step_baseline, step_period
+from ..dynamics import _clone
+from ._kernels import step_baseline, step_baseline_alone, step_period, step_period_alone
 
 # step_period's arguments after the action, in its order
 PERIOD_PLAN_FIELDS = (
@@ -142,3 +143,10 @@ def run_baseline_plan(plan, a):
                          plan.h_pos, plan.h_vel, plan.h_rot, plan.h_xi, plan.h_gyro, plan.h_psi, plan.F, plan.I,
                          plan.B, plan.C, plan.fw_f, plan.fw_i, plan.fw_b, plan.fw_c, plan.sel, plan.row,
                          plan.enable, plan.no_det, plan.yaw0, plan.armed, plan.no_rot, plan.no_att, plan.bad)
+
+
+# the runners for batches of fewer than SOA_MIN_LANES worlds (the single env): the same plans and floats,
+# the steps' builds without the lanes' code (_kernels.step_period_alone, step_baseline_alone)
+run_period_plan_alone = jit()(_clone(run_period_plan.py_func, "run_period_plan_alone", step_period=step_period_alone))
+run_baseline_plan_alone = jit()(_clone(run_baseline_plan.py_func, "run_baseline_plan_alone",
+                                       step_baseline=step_baseline_alone))

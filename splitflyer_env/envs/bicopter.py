@@ -204,7 +204,7 @@ class BicopterEnv(SplitFlyerEnv):
     first ``step()`` even after ``set_state``.
 
     First use: the numba kernels behind the env compile on the first ``reset`` / ``step`` of a
-    process (about 10 s on 2 cores, announced by one record on the ``splitflyer_env`` logger) and
+    process (about 30 s on 2 cores, announced by one record on the ``splitflyer_env`` logger) and
     are cached on disk for later processes (``$NUMBA_CACHE_DIR``, else the package's
     ``__pycache__``, else ``~/.cache/numba``; see :mod:`splitflyer_env._jit`). Where none of these
     is writable they compile in memory in every process, with one ``JitCacheWarning``.

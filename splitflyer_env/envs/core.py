@@ -45,7 +45,14 @@ from ..task.terms import TC_SIZE, task_constants
 from ..task.weather import Weather
 from ..trajectories import make_trajectory, random_reference
 from . import _kernels as K
-from ._plan import new_baseline_plan, new_period_plan, run_baseline_plan, run_period_plan
+from ._plan import (
+    new_baseline_plan,
+    new_period_plan,
+    run_baseline_plan,
+    run_baseline_plan_alone,
+    run_period_plan,
+    run_period_plan_alone,
+)
 from .config import (
     BASELINE_ACTION_TYPES,
     RESET_ARGS,
@@ -293,12 +300,15 @@ class FlightTaskCore:
         :func:`~._kernels.step_period` or :func:`~._kernels.step_baseline` after the action, views
         of the state, never rebound: a snapshot restores arrays in place), or (None, None) where
         the step takes :meth:`act` and :meth:`evaluate_sense`: a batch of parallel builds, the
-        lab disturbance (drawn between the action map and the period)."""
+        lab disturbance (drawn between the action map and the period). Below ``SOA_MIN_LANES`` worlds
+        (the single env) the runners are the builds without the physics lanes' code (the same floats;
+        a quarter of the first step's compile time on a cold cache)."""
         rig = self.rig
         if (self.N >= dynamics.PARALLEL_MIN_WORLDS or self.weather.disturbance is not None
                 or rig._fast_period is None or rig._onboard_att):
             return None, None
         n, m = self.N, rig._meas
+        alone = n < dynamics.SOA_MIN_LANES  # no block has lanes: the builds without their code (compile time)
         measure = (rig._all, rig._mnoise, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig.board_yaw,
                    rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi, m.psi)
         table, source = self._reference_source()
@@ -310,8 +320,8 @@ class FlightTaskCore:
             mode = onboard.MODE_MOTORS if (self.action_type == MOTOR or self.is_quad) else onboard.MODE_THRUST_TORQUE
             prep = (self.a_scale, self.a_offset, self._base, self.action, self._prepared, self.step_count, mixer,
                     self.motor_u, mode)
-            return run_period_plan, new_period_plan(*prep, *rig._fast_period, *measure, *evaluation,
-                                                    *self._bicopter_tick())
+            run = run_period_plan_alone if alone else run_period_plan
+            return run, new_period_plan(*prep, *rig._fast_period, *measure, *evaluation, *self._bicopter_tick())
         # residual_acceleration (both vehicles) and the quadcopter residual: step_baseline
         if self.is_quad:
             a, b = self.controller.modules
@@ -331,7 +341,7 @@ class FlightTaskCore:
                 np.array(self.cfg.arena, dtype=float), ref_cmd, held.position, held.velocity, held.rotation, held.xi,
                 held.gyro, held.psi, *software, *fw, *boards, no_det, yaw0, np.ones(n, dtype=bool), no_rot,
                 np.zeros((0, 2, 3, 3)), bad)
-        return run_baseline_plan, new_baseline_plan(*args)
+        return (run_baseline_plan_alone if alone else run_baseline_plan), new_baseline_plan(*args)
 
     def _reference_source(self):
         """(table, source) of the compiled steps' reference arguments: the evaluation's table (the

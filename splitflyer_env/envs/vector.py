@@ -34,7 +34,7 @@ episodes end (truncated) at step N, in ``make_vec``, in the env classes and in
 ``gymnasium.make`` (whose ``TimeLimit(N)`` wrapper the env matches with its own limit, see
 :func:`~splitflyer_env.envs.config.gym_make_time_limit`); give it or ``episode_length``, not both.
 
-The first ``reset`` / ``step`` of a process compiles the batched kernels (about 10 s, more for
+The first ``reset`` / ``step`` of a process compiles the batched kernels (one to two minutes for
 the parallel builds used from 16 worlds on; cached on disk afterwards, see
 :mod:`splitflyer_env._jit`).
 """
