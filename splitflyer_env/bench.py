@@ -12,7 +12,7 @@ where an env-step's time goes (physics, firmware, sensors, task, the shell;
 :func:`splitflyer_env.bench_envs.bench_step_parts`, and for one multi-agent arena
 :func:`splitflyer_env.multiagent.bench.bench_ma_step_parts`). The ``target`` lines at the end
 give each target of issue 19 with the current tree's figure against the issue's absolute one
-(``--train`` adds end-to-end PPO training on the headline config).
+(``--train`` adds end-to-end PPO training on the fast headline recipe, or ``--train-config``).
 
 The issue's targets are ratios against 2806791: ``--against REV`` (a revision, checked out as a
 temporary git worktree) or ``--against-path DIR`` (an existing checkout) measures every target
@@ -99,7 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, metavar="TEXT",
                     help="only the env and multi-agent rows whose label contains TEXT (no physics rows); "
                          "with --against: only the targets whose name contains TEXT")
-    ap.add_argument("--train", action="store_true", help="also time end-to-end PPO training (the headline config)")
+    ap.add_argument("--train", action="store_true",
+                    help="also time end-to-end PPO training (the fast headline recipe, or --train-config)")
     cmp = ap.add_argument_group("comparison against a baseline (issue 19's ratios)")
     src = cmp.add_mutually_exclusive_group()
     src.add_argument("--against", metavar="REV", help="baseline revision (a temporary git worktree), e.g. 2806791")
@@ -107,16 +108,15 @@ def main(argv=None) -> int:
     cmp.add_argument("--rounds", type=int, default=3, help="baseline / current pairs per target (default 3)")
     cmp.add_argument("--no-train", action="store_true", help="skip the training target (the longest row)")
     cmp.add_argument("--train-config", default=None, metavar="TOML",
-                     help="training config, relative to each tree's root (default: the headline config)")
+                     help="training config in both trees, relative to each tree's root (default: the fast headline "
+                          "recipe in the current tree, the headline config in the baseline)")
     cmp.add_argument("--json", metavar="PATH", help="save every rate, the machine and both revisions")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
     if args.rounds < 1:
         ap.error(f"--rounds must be at least 1, got {args.rounds}")
-    from .bench_compare import HEADLINE_CONFIG, BenchError
-
-    args.train_config = args.train_config or HEADLINE_CONFIG
+    from .bench_compare import FAST_HEADLINE_CONFIG, BenchError
     if args.against is not None or args.against_path is not None:
         from . import bench_compare
 
@@ -164,9 +164,10 @@ def main(argv=None) -> int:
     if args.train:
         from .bench_compare import REPO, run_child, targets
 
-        spec = targets(quick=args.quick, train_config=args.train_config)[-1].spec
+        config = args.train_config or FAST_HEADLINE_CONFIG
+        spec = targets(quick=args.quick, train_config=config)[-1].spec
         train_rate = run_child(REPO, [spec], min(repeats, 2), 0.0, REPO)["rates"][0]
-        rows.append((f"train PPO {Path(args.train_config).stem} env-steps/s", train_rate))
+        rows.append((f"train PPO {Path(config).stem} env-steps/s", train_rate))
     if not rows:
         ap.error(f"--only {args.only!r} matches no row")
     width = max(len(label) for label, _ in rows)

@@ -18,9 +18,9 @@ row, once per run: ``--against-path`` on a kept checkout reuses its cache). Each
 ``splitflyer_env`` from its own tree (``PYTHONPATH`` = the tree, working directory outside the
 repository, so the editable install of the current tree cannot shadow the baseline) and refuses
 to run if it got the wrong one. The training row runs ``train.throughput.measure`` of each tree
-from that tree's root, on that tree's copy of the headline config with its own num_envs,
-rollout, batch, epochs and threads (both recipes are printed; they differ only if the recipe
-changed). ``--quick``: small sizes, one short repeat, to check that it runs (figures not
+from that tree's root, with the config's own num_envs, rollout, batch, epochs and threads: the
+recipe that trains the headline policy in each tree (the current tree's fast recipe, the baseline's
+headline config; ``--train-config`` runs one config in both); both recipes are printed. ``--quick``: small sizes, one short repeat, to check that it runs (figures not
 meaningful).
 """
 
@@ -48,6 +48,11 @@ BASELINE_REV = "2806791"  # the issue's baseline
 # The headline bicopter residual policy (train/reports/README.md: the paper-circle headline's
 # learned row that meets its report target, 211 s a run): the acceleration residual.
 HEADLINE_CONFIG = "train/configs/bicopter_residual_acceleration_ppo.toml"
+# The recipe that trains the same policy (env, reward, observation, network, residual interface) to the
+# report's target within issue 19's 60-s budget (python -m train.fast_headline, train/reports/fast_headline.md):
+# the training target times it in the current tree against the headline recipe in the baseline tree,
+# which has no such recipe (the issue: "the recipe may change").
+FAST_HEADLINE_CONFIG = "train/configs/bicopter_residual_acceleration_ppo_fast.toml"
 TREES = ("baseline", "current")
 
 
@@ -93,8 +98,10 @@ def _marl_target(label: str, ratio: float, absolute: float, quick_n: int | None 
                   ratio, absolute, None if quick_n else label)
 
 
-def targets(quick: bool = False, train: bool = True, train_config: str = HEADLINE_CONFIG) -> list[Target]:
-    """Issue 19's targets in order (``quick``: small batches, one update of training)."""
+def targets(quick: bool = False, train: bool = True, train_config: str | None = None) -> list[Target]:
+    """Issue 19's targets in order (``quick``: small batches, one update of training). The training
+    target runs ``train_config`` in both trees, or by default :data:`FAST_HEADLINE_CONFIG` in the
+    current tree and :data:`HEADLINE_CONFIG` in the baseline (the spec's ``baseline_args``)."""
     phys = (64,) if quick else (1024, 4096)
     out = [Target(f"physics N={n}", "world-steps/s", dict(kind="physics", args=dict(num_worlds=n)), 2.0, 10e6,
                   f"physics N={n:5d} world-steps/s") for n in phys]
@@ -112,9 +119,23 @@ def targets(quick: bool = False, train: bool = True, train_config: str = HEADLIN
         _marl_target("marl vector residual      1024 x 2 agents world-steps/s", 1.9, 500e3, 8 if quick else None),
     ]
     if train:
-        out.append(Target(f"train PPO {Path(train_config).stem}", "env-steps/s",
-                          dict(kind="train", args=dict(config=train_config, rollouts=1 if quick else 8)), 3.5, 40e3))
+        rollouts = 1 if quick else 8
+        if train_config is None:
+            name = f"train PPO {Path(FAST_HEADLINE_CONFIG).stem} (baseline: {Path(HEADLINE_CONFIG).stem})"
+            spec = dict(kind="train", args=dict(config=FAST_HEADLINE_CONFIG, rollouts=rollouts),
+                        baseline_args=dict(config=HEADLINE_CONFIG, rollouts=rollouts))
+        else:
+            name, spec = f"train PPO {Path(train_config).stem}", dict(kind="train", args=dict(config=train_config,
+                                                                                             rollouts=rollouts))
+        out.append(Target(name, "env-steps/s", spec, 3.5, 40e3))
     return out
+
+
+def tree_spec(spec: dict, tree: str) -> dict:
+    """The measurement ``spec`` as run in ``tree`` ("baseline" or "current"): its ``baseline_args``
+    (where it has them) in place of its ``args`` in the baseline tree; the worker's spec keys only."""
+    args = spec.get("baseline_args", spec["args"]) if tree == "baseline" else spec["args"]
+    return dict(kind=spec["kind"], args=args)
 
 
 # ----------------------------------------------------------------------------- the interleaved runs
@@ -338,11 +359,11 @@ def main(args) -> int:
               f"numba {info['numba']}; load average {load0[0]:.2f} before")
         # warm-up: numba compiles (or loads its cache) on first use; the training spec last (it
         # sets numba's thread count for the rest of its process)
-        specs = sorted((_warm_up_spec(t.spec) for t in tgts), key=lambda s: s["kind"] == "train")
         recipes = {}
         for name in TREES:
             t0 = time.perf_counter()
             print(f"warm-up of the {name} tree (numba compiles on first use) ...", flush=True)
+            specs = sorted((_warm_up_spec(tree_spec(t.spec, name)) for t in tgts), key=lambda s: s["kind"] == "train")
             try:
                 out = run_child(trees[name], specs, 1, 0.0, workdir)
                 recipes[name] = out.get("recipes", {})
@@ -356,7 +377,7 @@ def main(args) -> int:
                 print(f"training recipe ({name}, {cfg}): " + ", ".join(f"{k} {v}" for k, v in r.items()))
 
         def runner(tree: str, spec: dict) -> float:
-            return run_child(trees[tree], [spec], repeats, min_time, workdir)["rates"][0]
+            return run_child(trees[tree], [tree_spec(spec, tree)], repeats, min_time, workdir)["rates"][0]
 
         results = compare(tgts, args.rounds, runner, progress=lambda s: print("  " + s, flush=True))
     load1 = os.getloadavg()

@@ -90,6 +90,26 @@ def test_targets_are_the_issue_and_the_default_rows():
     assert len(bc.targets(quick=True, train=False)) == len(tgts) - 2  # one physics size, no training
 
 
+def test_training_target_times_each_trees_headline_recipe():
+    """By default the current tree runs the fast headline recipe and the baseline tree its headline
+    config (the baseline has no fast recipe); ``train_config`` runs one config in both trees, and
+    every other target is the same spec in both."""
+    from train.config import load
+
+    train = bc.targets()[-1]
+    cur, base = bc.tree_spec(train.spec, "current"), bc.tree_spec(train.spec, "baseline")
+    assert cur["args"]["config"] == bc.FAST_HEADLINE_CONFIG and base["args"]["config"] == bc.HEADLINE_CONFIG
+    assert set(cur) == set(base) == {"kind", "args"} and cur["args"]["rollouts"] == base["args"]["rollouts"] == 8
+    assert train.name == f"train PPO {Path(bc.FAST_HEADLINE_CONFIG).stem} (baseline: {Path(bc.HEADLINE_CONFIG).stem})"
+    fast, head = load(str(REPO / bc.FAST_HEADLINE_CONFIG)), load(str(REPO / bc.HEADLINE_CONFIG))
+    assert (fast.env_kwargs, fast.frame_stack, fast.net_arch) == (head.env_kwargs, head.frame_stack, head.net_arch)
+    one = bc.targets(train_config=bc.HEADLINE_CONFIG)[-1]
+    assert bc.tree_spec(one.spec, "current") == bc.tree_spec(one.spec, "baseline")
+    assert bc.tree_spec(one.spec, "current")["args"]["config"] == bc.HEADLINE_CONFIG
+    for t in bc.targets()[:-1]:
+        assert bc.tree_spec(t.spec, "current") == bc.tree_spec(t.spec, "baseline") == t.spec
+
+
 def test_child_times_its_own_tree_and_refuses_another(tmp_path):
     spec = dict(kind="physics", args=dict(num_worlds=1))
     out = bc.run_child(REPO, [spec], 1, 0.001, tmp_path)

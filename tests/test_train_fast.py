@@ -3,7 +3,9 @@
 * ``train.common.lean_rollout_forward``: PPO's per-step rollout pass without distribution objects
   gives SB3's actions, values and log-probabilities exactly (same torch RNG state);
 * ``train.common.make_model``: PPO's Adam runs ``foreach`` (one call over all tensors), and its
-  updates equal the per-tensor loop's exactly.
+  updates equal the per-tensor loop's exactly;
+* the faster recipe's options, which do change the floats: ``activation = "fast_tanh"``
+  (``train.activations.FastTanh``) and ``adam_fused``.
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ pytest.importorskip("stable_baselines3")
 from gymnasium import spaces  # noqa: E402
 from stable_baselines3.common.policies import ActorCriticPolicy  # noqa: E402
 
-from train.common import lean_rollout_forward  # noqa: E402
+from train.common import REPO, lean_rollout_forward  # noqa: E402
+
+REPO_CFG = REPO / "train" / "configs" / "bicopter_residual_acceleration_ppo_fast.toml"
 
 
 def _policy(obs_dim=104, act_dim=2, seed=0):
@@ -93,3 +97,48 @@ def test_foreach_adam_updates_equal_the_loop():
         runs[foreach] = [p.detach().clone() for p in model.policy.parameters()]
     assert all(torch.equal(a, b) for a, b in zip(runs[True], runs[False]))
     assert not all(torch.equal(a, b) for a, b in zip(runs[True], runs["eps"]))
+
+
+def test_fast_tanh_is_tanh_and_its_gradient():
+    """train.activations.FastTanh (2 sigmoid(2x) - 1): within 2.5e-7 of torch.tanh in float32 over
+    [-20, 20] (saturated ends included), its gradient 1 - tanh^2 (gradcheck in float64), and not
+    tanh's floats bit for bit (why a model keeps the activation it was trained with)."""
+    from train.activations import FastTanh
+
+    x = torch.linspace(-20.0, 20.0, 200_001)
+    y = FastTanh()(x)
+    assert y.dtype == torch.float32 and float((y - torch.tanh(x)).abs().max()) < 2.5e-7
+    assert float(y.abs().max()) <= 1.0 and not torch.equal(y, torch.tanh(x))
+    xg = torch.linspace(-4.0, 4.0, 41, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(FastTanh(), (xg,))
+    FastTanh()(xg).sum().backward()
+    torch.testing.assert_close(xg.grad, 1.0 - torch.tanh(xg.detach()) ** 2)
+
+
+def test_fast_tanh_and_fused_adam_recipe_trains_saves_and_loads(tmp_path):
+    """A config with ``activation = "fast_tanh"`` and ``adam_fused = true`` builds a PPO model with
+    FastTanh hidden layers and a fused Adam, learns, and loads back with the same activation and
+    the same deterministic actions; an unknown activation is refused by name."""
+    from stable_baselines3 import PPO
+
+    from train.activations import FastTanh
+    from train.common import make_env, make_model, wrap_normalize
+    from train.config import load
+
+    cfg = load(str(REPO_CFG), ["num_envs=4", "ppo.n_steps=16", "ppo.batch_size=32", "ppo.n_epochs=1",
+                               "activation=fast_tanh", "adam_fused=true", "progress_bar=false", "frame_stack=1"])
+    model = make_model(cfg, wrap_normalize(cfg, make_env(cfg)))
+    acts = [m for m in model.policy.mlp_extractor.modules() if isinstance(m, FastTanh)]
+    assert len(acts) == 4 and not any(isinstance(m, torch.nn.Tanh) for m in model.policy.modules())
+    group = model.policy.optimizer.param_groups[0]
+    assert group["fused"] and not group["foreach"]
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(64)
+    assert any(not torch.equal(b, p) for b, p in zip(before, model.policy.parameters()))
+    model.save(tmp_path / "m.zip")
+    back = PPO.load(tmp_path / "m.zip", device="cpu")
+    assert sum(isinstance(m, FastTanh) for m in back.policy.mlp_extractor.modules()) == 4
+    obs = np.random.default_rng(0).normal(size=(8, *model.observation_space.shape)).astype(np.float32)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], back.predict(obs, deterministic=True)[0])
+    with pytest.raises(ValueError, match="activation must be one of .*'fast_tanh'.*got 'gelu'"):
+        load(str(REPO_CFG), ["activation=gelu"])

@@ -111,7 +111,10 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
     """The SB3 model of ``cfg``; with ``residual_init`` its initial mean action is exactly 0."""
     import torch.nn as nn
 
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[cfg.activation]
+    if cfg.activation == "fast_tanh":
+        from .activations import FastTanh as act
+    else:
+        act = {"tanh": nn.Tanh, "relu": nn.ReLU}[cfg.activation]
     common = dict(learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed, verbose=cfg.verbose,
                   device="cpu", tensorboard_log=tb_log)
     if cfg.algo == "ppo":
@@ -119,9 +122,10 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
 
         p = cfg.ppo
         # SB3's Adam (eps 1e-5) over all tensors at once (foreach): the same updates bit for bit, fewer
-        # small-tensor calls per gradient step (fused=True is ~4x cheaper still but rounds differently)
+        # small-tensor calls per gradient step (fused, adam_fused: ~4x cheaper still but rounds differently)
+        adam = dict(fused=True) if cfg.adam_fused else dict(foreach=True)
         policy_kwargs = dict(net_arch=dict(pi=list(cfg.net_arch), vf=list(cfg.net_arch)), activation_fn=act,
-                             log_std_init=cfg.log_std_init, optimizer_kwargs=dict(eps=1e-5, foreach=True))
+                             log_std_init=cfg.log_std_init, optimizer_kwargs=dict(eps=1e-5, **adam))
         policy = "MlpPolicy"
         if cfg.central_critic:
             from .mappo import CentralCriticPolicy

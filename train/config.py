@@ -26,7 +26,7 @@ ALGOS = ("ppo", "sac")
 SINGLE_AGENT_ENV_IDS = ("SplitFlyer/Bicopter-v0", "SplitFlyer/Quadcopter-v0")
 MULTIAGENT_ENV_ID = "splitflyer_v0"
 ENV_IDS = SINGLE_AGENT_ENV_IDS + (MULTIAGENT_ENV_ID,)
-ACTIVATIONS = ("tanh", "relu")
+ACTIVATIONS = ("tanh", "relu", "fast_tanh")
 # fields that may change when a run is resumed (they do not change what is learned)
 RESUMABLE = ("total_timesteps", "progress_bar", "checkpoint_every", "torch_threads", "numba_threads", "verbose")
 
@@ -110,12 +110,16 @@ class TrainConfig:
     20-50x slower end to end with numba's default pool; README, Training; one training run per core)"""
     learning_rate: float = 3e-4
     """Adam learning rate"""
+    adam_fused: bool = False
+    """PPO: torch's fused Adam (one kernel for every tensor; the same update up to rounding, ~10 % of a
+    64 x 64 network's gradient step less), else its multi-tensor (foreach) Adam, SB3's updates bit for bit"""
     gamma: float = 0.99
     """discount factor (100 Hz control: a 1-s horizon)"""
     net_arch: list = field(default_factory=lambda: [64, 64])
     """hidden layers of the policy and value / Q networks"""
     activation: str = "tanh"
-    """hidden activation: "tanh" or "relu\""""
+    """hidden activation: "tanh", "relu" or "fast_tanh" (tanh as 2 sigmoid(2x) - 1, ~3x cheaper on CPUs;
+    train.activations.FastTanh)"""
     residual_init: bool = True
     """zero the policy's last layer (PPO action_net, SAC actor.mu): the initial mean action is exactly 0"""
     log_std_init: float = -2.0
