@@ -1254,7 +1254,8 @@ def _step_worlds_impl(x, u, n_steps, wp, gp, feet, ext, plat, diag, status, acti
 def _clone(fn, name, **rebind):
     """A copy of ``fn`` under another name, so numba's on-disk cache keeps two builds apart.
     ``rebind``: globals the copy sees in place of its module's (numba resolves a global once, at
-    compile time), e.g. :data:`WORLD_AT_A_TIME`'s block functions for a build without lanes."""
+    compile time), e.g. :data:`WORLD_AT_A_TIME`'s block functions for a build without lanes; such
+    a copy sees the module's globals as they are when it is made (make it at the module's end)."""
     globals_ = {**fn.__globals__, **rebind} if rebind else fn.__globals__
     clone = types.FunctionType(fn.__code__, globals_, name, fn.__defaults__, fn.__closure__)
     clone.__qualname__ = name

@@ -168,20 +168,23 @@ def report(config: Path, runs: list[Path], ev: dict, command: str, episodes: int
 # how the recipe was chosen (single-seed pilots, seed 0, on the headline condition's evaluation episodes; the
 # pilots' numbers come from their checkpoints, not from this command)
 PILOTS = """How the recipe was chosen (so the recipe choice saw these evaluation episodes): single-seed pilots \
-(training seed 0, checkpoints flown on this report's headline condition and episodes) and two 3-seed sweeps. The \
+(training seed 0, checkpoints flown on this report's headline condition and episodes), 3- and 5-seed sweeps. The \
 headline config (64 worlds x 64 steps, 1024-sample minibatches, 5 epochs, lr 3e-4) reached h-RMS 0.589 / 0.712 / \
 0.364 / 0.222 / 0.196 m with success 0 / 45 / 75 / 95 / 85 % at 0.5 / 0.75 / 1.0 / 1.25 / 1.5 M env-steps (the target \
 needs <= 0.211 m and >= 95 %: not met by 1.5 M; its committed 3 M-step runs reach 0.090 m). 128 worlds x 32 steps with \
-2048-sample minibatches and 3 epochs (6 gradient steps an update; 1.9x the headline config's end-to-end env-steps/s, \
-interleaved on the same machine) reached 0.337 / 0.257 m with 95 / 100 % at 1.25 / 1.5 M with lr 1e-3 (0.403 / 0.366 m \
-with lr 2e-3, 0.605 / 0.408 m with lr 1e-3 and log_std_init -1.5); at 2 M env-steps and lr 1e-3 it met the target on 2 of \
-5 seeds (0.236 / 0.193 / 0.183 / 0.359 / 0.270 m, pooled 0.250 m: not met; that sweep is in this file's git history). \
-With 5 epochs at 5e-4 (this config) the same seeds 0-2 gave 0.148 / 0.301 / 0.105 m (pooled 0.159 m): kept. Fewer \
-gradient steps per env-step cost env-steps to the target; the kept recipe spends half the headline's gradient steps per \
-env-step. End to end (`train.throughput.measure`'s loop, fresh processes interleaved, best of 3, load 3.5) the headline \
-config ran at 13.8 k env-steps/s, this recipe at 16.2 k (1.2x), the 3-epoch one at 29.4 k (2.1x); in one quiet minute \
-(load 2.5) the 3-epoch one reached 41.7 k. So this recipe needs ~2/3 of the headline's env-steps at 1.2x its rate: \
-~1.8x less training wall-clock, not the 3.5x+ that 60 s needs."""
+2048-sample minibatches and 3 epochs (6 gradient steps an update) at lr 1e-3 met the target on 2 of 5 seeds at 2 M \
+env-steps (pooled 0.250 m: not met; lr 2e-3 and log_std_init -1.5 did worse in pilots). With 5 epochs at 5e-4 (tanh, \
+one torch and one numba thread) the five seeds gave 0.148 / 0.301 / 0.105 / 0.207 / 0.344 m (pooled 0.207 m, met; 3 of \
+5 seeds alone; both sweeps are in this file's git history). Then the cost of a gradient step: torch's CPU tanh was ~25 % \
+of it (2048 x 64 floats, one thread: tanh 0.53 ms, sigmoid 0.08 ms), so this config computes tanh as 2 sigmoid(2x) - 1 \
+(`fast_tanh`) with torch's fused Adam and two torch and two numba threads. Throughput pilots (16 updates after a \
+warm-up update, a fresh process each, two rounds interleaved, load ~1, the machine quiet): tanh with one thread each \
+31.3 / 32.8 k env-steps/s, two threads each 37.7 / 37.4 k, ReLU with two threads each 42.8 / 43.5 k, and ReLU with two \
+threads, 256 worlds x 16 steps and 4096-sample minibatches 56.4 / 53.9 k; fast_tanh with fused Adam and two threads \
+each reached 43.3 k once before the machine slowed ~3x (the one-thread tanh recipe from 32 k to 8.9 k env-steps/s) for \
+the rest of the session, when the five runs above were trained. Seed-0 pilots of ReLU at 2 M env-steps (two threads \
+each): 0.291 m with 95 % (57.5 s), and with 256 x 16 worlds, 4096-sample minibatches and lr 1e-3, 0.684 m with 25 % \
+(43.5 s): ReLU dropped. This config on seeds 0-4 is the table above: every seed meets the target on its own."""
 
 
 def main(argv: list[str] | None = None) -> Path:

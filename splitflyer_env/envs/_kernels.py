@@ -534,14 +534,6 @@ INFO_FLOAT_COLS = (EV_TRACK, EV_EFFORT, EV_TILT, EV_POS_ERR)  # the vector env's
 INFO_BOOL_COLS = (EV_CRASH, EV_ARENA, EV_FLIP, EV_NONFINITE)
 
 
-# the builds of the two steps for batches of fewer than SOA_MIN_LANES worlds (the single env):
-# the control periods without the lanes' code (dynamics.WORLD_AT_A_TIME), the same floats
-step_period_alone = jit()(_clone(step_period.py_func, "step_period_alone", control_period_serial=control_period_alone))
-step_baseline_alone = jit()(_clone(step_baseline.py_func, "step_baseline_alone",
-                                   control_period_serial=control_period_alone,
-                                   firmware_period_serial=firmware_period_alone))
-
-
 @_jit
 def step_results(ev, reset_mask, rewards, terminated, truncated):
     """The vector env's rewards and flags from ``ev``; 0 / False in the worlds of ``reset_mask``
@@ -567,3 +559,12 @@ def info_rows(ev, mask, t, tmask, floats, bools):
             bools[k, w] = m and ev[w, INFO_BOOL_COLS[k]] > 0.0
         floats[4, w] = t[w] if tmask[w] else 0.0
     return any_world
+
+
+# the builds of the two steps for batches of fewer than SOA_MIN_LANES worlds (the single env):
+# the control periods without the lanes' code (dynamics.WORLD_AT_A_TIME), the same floats
+# (at the end: a clone sees the module's globals as they are when it is made)
+step_period_alone = jit()(_clone(step_period.py_func, "step_period_alone", control_period_serial=control_period_alone))
+step_baseline_alone = jit()(_clone(step_baseline.py_func, "step_baseline_alone",
+                                   control_period_serial=control_period_alone,
+                                   firmware_period_serial=firmware_period_alone))
