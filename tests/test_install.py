@@ -166,7 +166,7 @@ def test_import_and_step_on_a_read_only_install():
     assert ctrl["warnings"] == [] and ctrl["cache_enabled"] and ctrl["steps"] == 5, (mode, ctrl)
     assert ctrl["cache"].startswith(str(writable_cache)), (mode, ctrl)
     assert ctrl_err.count("compiling the numba kernels on first use") == 1, ctrl_err[-2000:]
-    assert any("control_period_serial" in c for c in cached), cached
+    assert any("control_period_alone" in c for c in cached), cached  # the single env's period (no lanes)
     assert warm["warnings"] == [] and "compiling" not in warm_err, warm_err[-2000:]
     print(f"read-only install ({mode}): import {res['t_import']:.2f} s, import + make + 5 steps {res['t_total']:.1f} s; "
           f"writable cache: cold {ctrl['t_total']:.1f} s, warm {warm['t_total']:.1f} s")
