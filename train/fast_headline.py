@@ -181,8 +181,10 @@ of it (2048 x 64 floats, one thread: tanh 0.53 ms, sigmoid 0.08 ms), so this con
 warm-up update, a fresh process each, two rounds interleaved, load ~1, the machine quiet): tanh with one thread each \
 31.3 / 32.8 k env-steps/s, two threads each 37.7 / 37.4 k, ReLU with two threads each 42.8 / 43.5 k, and ReLU with two \
 threads, 256 worlds x 16 steps and 4096-sample minibatches 56.4 / 53.9 k; fast_tanh with fused Adam and two threads \
-each reached 43.3 k once before the machine slowed ~3x (the one-thread tanh recipe from 32 k to 8.9 k env-steps/s) for \
-the rest of the session, when the five runs above were trained. Seed-0 pilots of ReLU at 2 M env-steps (two threads \
+each reached 43.3 k once before the machine slowed ~3x for half an hour (the one-thread tanh recipe from 32 k to 8.9 k \
+env-steps/s), when these five runs were first trained (150-207 s each); retrained once it was back to speed (the table's \
+wall-clocks), they came out the same (the same policy weights, bit for bit: the runs are deterministic at a fixed \
+thread count). Seed-0 pilots of ReLU at 2 M env-steps (two threads \
 each): 0.291 m with 95 % (57.5 s), and with 256 x 16 worlds, 4096-sample minibatches and lr 1e-3, 0.684 m with 25 % \
 (43.5 s): ReLU dropped. This config on seeds 0-4 is the table above: every seed meets the target on its own."""
 
