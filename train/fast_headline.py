@@ -134,8 +134,9 @@ def report(config: Path, runs: list[Path], ev: dict, command: str, episodes: int
         "95 % intervals apart, success no lower;",
         f"* wall-clock: each run's `metadata.json` (`train.common.train` from start to the saved model: env and "
         f"model built, numba cache loaded, training, saving); budget {WALL_BUDGET_S:.0f} s; the runs were trained "
-        "one at a time on a machine shared with other jobs: the 1-minute load average at each run's start and end "
-        "is beside its time (2 cores: a load above 2 means the run had less than a core to itself).", "",
+        "one at a time on a machine other jobs may share: the 1-minute load average at each run's start and end "
+        f"is beside its time ({os.cpu_count()} cores; the run's own threads, {max(cfg.torch_threads, cfg.numba_threads)}"
+        ", make about that load, more means it shared the cores).", "",
         "| run | env-steps | wall-clock | load (start -> end) | env-steps/s | h-RMS IQM | success | "
         f"<= {WALL_BUDGET_S:.0f} s | target |",
         "|---|---|---|---|---|---|---|---|---|",
