@@ -2,7 +2,8 @@
 
 Every compiled function of :mod:`splitflyer_env` is built with :func:`jit`. The kernels compile
 on their **first call** (on 2 cores about 30 s for a single env, one to two minutes more for the
-parallel builds; once per machine): numba writes the machine code to its on-disk cache and later processes load it in well under a second.
+parallel builds; once per machine): numba writes the machine code to its on-disk cache and later
+processes load it in well under a second.
 
 Where the cache lives (numba's own rules, first that is writable):
 

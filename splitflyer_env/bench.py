@@ -5,8 +5,8 @@
 
 Each figure is the best of several repeats (``--repeats``) of a timed loop after a warm-up call
 (numba compiles on first use, about 30 s plus one to two minutes for the parallel builds; the
-cache makes later runs start fast). Prints the machine. ``--quick``: tiny sizes and one short repeat, to check that the
-benchmark runs (its figures are not meaningful). ``--only TEXT``: only the env rows whose label
+cache makes later runs start fast). Prints the machine. ``--quick``: tiny sizes and one short
+repeat, to check that the benchmark runs (its figures are not meaningful). ``--only TEXT``: only the env rows whose label
 contains TEXT (e.g. ``--only residual``; the physics rows are skipped then). The ``part`` rows say
 where an env-step's time goes (physics, firmware, sensors, task, the shell;
 :func:`splitflyer_env.bench_envs.bench_step_parts`, and for one multi-agent arena

@@ -20,8 +20,8 @@ repository, so the editable install of the current tree cannot shadow the baseli
 to run if it got the wrong one. The training row runs ``train.throughput.measure`` of each tree
 from that tree's root, with the config's own num_envs, rollout, batch, epochs and threads: the
 recipe that trains the headline policy in each tree (the current tree's fast recipe, the baseline's
-headline config; ``--train-config`` runs one config in both); both recipes are printed. ``--quick``: small sizes, one short repeat, to check that it runs (figures not
-meaningful).
+headline config; ``--train-config`` runs one config in both); both recipes are printed.
+``--quick``: small sizes, one short repeat, to check that it runs (figures not meaningful).
 """
 
 from __future__ import annotations
