@@ -452,10 +452,7 @@ class FlightRig:
         """One control period on the command ``u_in`` (``mode``: :mod:`~splitflyer_env.onboard`'s
         ``MODE_*``; a C-contiguous float64 array of the mode's shape, not checked here)."""
         sim = self.sim
-        if self._parallel:
-            kernel = onboard.control_period_parallel
-        else:
-            kernel = onboard.control_period_alone if self._alone else onboard.control_period_serial
+        kernel = onboard.control_period_kernel(self.num_worlds)
         if self._streams() is not None:
             n_bad = kernel(mode, u_in, *self._fast_period)
         else:

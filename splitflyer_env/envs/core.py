@@ -308,7 +308,7 @@ class FlightTaskCore:
                 or rig._fast_period is None or rig._onboard_att):
             return None, None
         n, m = self.N, rig._meas
-        alone = n < dynamics.SOA_MIN_LANES  # no block has lanes: the builds without their code (compile time)
+        alone = rig._alone  # below SOA_MIN_LANES worlds no block has lanes: the builds without their code
         measure = (rig._all, rig._mnoise, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist, rig.board_yaw,
                    rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi, m.psi)
         table, source = self._reference_source()
