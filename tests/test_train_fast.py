@@ -1,7 +1,10 @@
 """The training-speed changes of issue 19 learn what SB3's own code learns, bit for bit.
 
-* ``train.common.lean_rollout_forward``: PPO's per-step rollout pass without distribution objects
-  gives SB3's actions, values and log-probabilities exactly (same torch RNG state);
+* ``train.common.lean_gaussian_passes``: PPO's per-step rollout pass and its minibatch
+  ``evaluate_actions`` without distribution objects give SB3's actions, values, log-probabilities,
+  entropies and gradients exactly (same torch RNG state);
+* ``train.common.lean_rollout_buffer``: minibatches by ``torch.index_select`` are SB3's exactly,
+  and a PPO run with both learns SB3's own weights bit for bit;
 * ``train.common.make_model``: PPO's Adam runs ``foreach`` (one call over all tensors), and its
   updates equal the per-tensor loop's exactly;
 * the faster recipe's options, which do change the floats: ``activation = "fast_tanh"``
@@ -21,7 +24,7 @@ pytest.importorskip("stable_baselines3")
 from gymnasium import spaces  # noqa: E402
 from stable_baselines3.common.policies import ActorCriticPolicy  # noqa: E402
 
-from train.common import REPO, lean_rollout_forward  # noqa: E402
+from train.common import REPO, lean_gaussian_passes, lean_rollout_buffer  # noqa: E402
 
 REPO_CFG = REPO / "train" / "configs" / "bicopter_residual_acceleration_ppo_fast.toml"
 
@@ -38,7 +41,7 @@ def _policy(obs_dim=104, act_dim=2, seed=0):
 def test_lean_forward_is_sb3s_forward(deterministic):
     sb3 = _policy()
     lean = copy.deepcopy(sb3)
-    assert lean_rollout_forward(lean)
+    assert lean_gaussian_passes(lean)
     obs = torch.randn(64, 104)
     with torch.no_grad():
         torch.manual_seed(7)
@@ -55,7 +58,7 @@ def test_lean_forward_is_sb3s_forward(deterministic):
 
 def test_lean_forward_follows_training_and_copies():
     pol = _policy()
-    assert lean_rollout_forward(pol)
+    assert lean_gaussian_passes(pol)
     with torch.no_grad():
         pol.action_net.bias.fill_(0.5)  # a parameter update reaches the lean pass
         pol.log_std.fill_(-30.0)
@@ -73,8 +76,93 @@ def test_lean_forward_leaves_other_policies():
     obs = spaces.Box(-np.inf, np.inf, (10,), np.float32)
     act = spaces.Box(-1.0, 1.0, (2,), np.float32)
     pol = CentralCriticPolicy(obs, act, lambda _: 3e-4, local_dim=6)
-    assert not lean_rollout_forward(pol)
+    assert not lean_gaussian_passes(pol)
     assert "forward" not in vars(pol)
+
+
+def test_lean_evaluate_actions_is_sb3s_with_its_gradients():
+    sb3 = _policy()
+    with torch.no_grad():  # a state away from the start: nonzero action head, per-dim spreads
+        for p in sb3.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    lean = copy.deepcopy(sb3)
+    assert lean_gaussian_passes(lean)
+    obs, act = torch.randn(256, 104), torch.randn(256, 2)
+
+    def run(pol, a):
+        pol.zero_grad()
+        v, lp, ent = pol.evaluate_actions(obs, a)
+        (v.sum() + 0.3 * lp.sum() - 0.01 * ent.sum()).backward()
+        return [v, lp, ent] + [p.grad.clone() for p in pol.parameters()]
+
+    want, got = run(sb3, act), run(lean, act)
+    for w, g in zip(want, got):
+        assert w.shape == g.shape and w.dtype == g.dtype
+        assert torch.equal(w, g)
+    other = run(lean, act + 1e-3)  # negative control: other actions, other log-probabilities and gradients
+    assert not torch.equal(want[1], other[1]) and not torch.equal(want[4], other[4])
+
+
+def _filled_buffer(n_steps=16, n_envs=8, obs_dim=5, act_dim=3):
+    from stable_baselines3.common.buffers import RolloutBuffer
+
+    obs = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+    act = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+    buf = RolloutBuffer(n_steps, obs, act, device="cpu", n_envs=n_envs)
+    rng = np.random.default_rng(3)
+    torch.manual_seed(3)
+    for _ in range(n_steps):
+        buf.add(rng.normal(size=(n_envs, obs_dim)).astype(np.float32), rng.normal(size=(n_envs, act_dim)),
+                rng.normal(size=n_envs), rng.random(n_envs) < 0.1, torch.randn(n_envs, 1), torch.randn(n_envs))
+    buf.compute_returns_and_advantage(torch.randn(n_envs, 1), np.zeros(n_envs, dtype=bool))
+    return buf
+
+
+@pytest.mark.parametrize("batch_size", [32, 48, None])
+def test_torch_minibatches_are_sb3s(batch_size):
+    """The same rows, order, dtypes and shapes as RolloutBuffer.get for every epoch (one numpy
+    permutation each), a last short batch included (48 does not divide 128)."""
+    sb3, lean = _filled_buffer(), _filled_buffer()
+
+    class M:
+        rollout_buffer = lean
+
+    assert lean_rollout_buffer(M)
+    for seed in (0, 1):  # two epochs: the second get() reads the already flattened arrays
+        np.random.seed(seed)
+        want = list(sb3.get(batch_size))
+        np.random.seed(seed)
+        got = list(lean.get(batch_size))
+        assert len(want) == len(got) == (1 if batch_size is None else -(-128 // batch_size))
+        for w, g in zip(want, got):
+            for a, b in zip(w, g):
+                assert a.shape == b.shape and a.dtype == b.dtype
+                assert torch.equal(a, b)
+    np.random.seed(5)  # negative control: another permutation, other batches
+    assert not torch.equal(next(iter(lean.get(32))).observations, want[0].observations)
+
+
+def test_lean_ppo_learns_sb3s_weights():
+    """Three PPO updates with both lean passes and the torch minibatches give SB3's own weights
+    bit for bit (the committed runs trained with them are what SB3 would have trained)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import train.common as tc
+    from train.config import TrainConfig
+
+    cfg = TrainConfig(env_kwargs={}, num_envs=4, net_arch=[16, 16], log_std_init=-1.0)
+    cfg.ppo.n_steps, cfg.ppo.batch_size, cfg.ppo.n_epochs = 32, 48, 3
+    runs = {}
+    for lean in (True, False):
+        model = tc.make_model(cfg, make_vec_env("Pendulum-v1", n_envs=4, seed=0))
+        assert ("evaluate_actions" in vars(model.policy)) and ("get" in vars(model.rollout_buffer))
+        if not lean:
+            del model.policy.forward, model.policy.evaluate_actions, model.rollout_buffer.get
+        model.learn(3 * 128)
+        runs[lean] = [p.detach().clone() for p in model.policy.parameters()]
+    assert all(torch.equal(a, b) for a, b in zip(runs[True], runs[False]))
+    assert not torch.equal(runs[True][0], tc.make_model(cfg, make_vec_env("Pendulum-v1", n_envs=4)).policy
+                           .mlp_extractor.policy_net[0].weight)  # it learned
 
 
 def test_foreach_adam_updates_equal_the_loop():

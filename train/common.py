@@ -145,21 +145,25 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
                     ent_coef=s.ent_coef, policy_kwargs=policy_kwargs, **common)
     if cfg.residual_init:
         zero_last_layer(model, cfg.log_std_init)
-    lean_rollout_forward(model.policy)
+    lean_gaussian_passes(model.policy)
+    lean_rollout_buffer(model)
     return model
 
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch.distributions.Normal.log_prob's constant
+_HALF_LOG_2PI_E = 0.5 + 0.5 * math.log(2 * math.pi)  # Normal.entropy's constant, summed as it sums it
 
 
-def lean_rollout_forward(policy) -> bool:
-    """Give a plain SB3 ``MlpPolicy`` (diagonal Gaussian, one flatten extractor) a forward pass
-    without distribution objects: the per-step call of PPO's rollouts, where building a ``Normal``
-    (and checking its arguments) costs about a quarter of the pass at 64 worlds. The same ops in the
-    same order (``Normal.sample`` / ``log_prob``, summed over the action dims), so the actions, values
-    and log-probabilities are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py).
-    The gradient phase (``evaluate_actions``) and ``predict`` keep SB3's own code. Returns whether it
-    applied (other policies, e.g. MAPPO's central critic, keep their forward)."""
+def lean_gaussian_passes(policy) -> bool:
+    """Give a plain SB3 ``MlpPolicy`` (diagonal Gaussian, one flatten extractor) its two training
+    passes without distribution objects: ``forward`` (PPO's per-step rollout call) and
+    ``evaluate_actions`` (each minibatch of the update). Building a ``Normal`` and checking its
+    arguments costs about a quarter of the rollout pass at 64 worlds, and a few small ops per
+    minibatch. The same ops in the same order (``Normal.sample`` / ``log_prob`` / ``entropy``,
+    summed over the action dims), so actions, values, log-probabilities, entropies and their
+    gradients are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py).
+    ``predict`` keeps SB3's own code. Returns whether it applied (other policies, e.g. MAPPO's
+    central critic, keep their passes)."""
     from stable_baselines3.common.distributions import DiagGaussianDistribution
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.torch_layers import FlattenExtractor
@@ -167,8 +171,9 @@ def lean_rollout_forward(policy) -> bool:
     if type(policy) is not ActorCriticPolicy or not isinstance(policy.action_dist, DiagGaussianDistribution) \
             or not policy.share_features_extractor or not isinstance(policy.features_extractor, FlattenExtractor):
         return False
-    # an instance attribute, bound (a deep copy rebinds it): the saved model (state dict + class) stays plain SB3
+    # instance attributes, bound (a deep copy rebinds them): the saved model (state dict + class) stays plain SB3
     policy.forward = types.MethodType(_lean_forward, policy)
+    policy.evaluate_actions = types.MethodType(_lean_evaluate_actions, policy)
     return True
 
 
@@ -182,6 +187,54 @@ def _lean_forward(self, obs, deterministic: bool = False):
     actions = mean if deterministic else torch.normal(mean, std)  # Normal.sample
     log_prob = (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)  # Normal.log_prob
     return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+
+
+def _lean_evaluate_actions(self, obs, actions):
+    import torch
+
+    latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
+    mean = self.action_net(latent_pi)
+    std = torch.ones_like(mean) * self.log_std.exp()  # DiagGaussianDistribution.proba_distribution
+    log_prob = (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)  # Normal.log_prob
+    values = self.value_net(latent_vf)
+    entropy = (_HALF_LOG_2PI_E + torch.log(std)).sum(dim=1)  # Normal.entropy
+    return values, log_prob, entropy
+
+
+def lean_rollout_buffer(model) -> bool:
+    """Give a PPO model's ``RolloutBuffer`` a minibatch ``get`` that indexes torch views of the
+    flattened rollout, instead of SB3's numpy fancy-index and ``th.tensor`` copy of six arrays per
+    minibatch (~0.7 ms of a ~5 ms gradient step at 2048 samples). The same permutation from
+    numpy's global RNG, the same rows in the same order, the same dtypes: SB3's minibatches bit for
+    bit (tests/test_train_fast.py). Returns whether it applied (a plain ``RolloutBuffer`` only)."""
+    from stable_baselines3.common.buffers import RolloutBuffer
+
+    buf = getattr(model, "rollout_buffer", None)
+    if type(buf) is not RolloutBuffer:
+        return False
+    buf.get = types.MethodType(_torch_minibatches, buf)  # an instance attribute: SB3 does not save the buffer
+    return True
+
+
+def _torch_minibatches(self, batch_size: int | None = None):
+    import torch
+    from stable_baselines3.common.type_aliases import RolloutBufferSamples
+
+    assert self.full, ""
+    n = self.buffer_size * self.n_envs
+    indices = np.random.permutation(n)  # RolloutBuffer.get's draw
+    if not self.generator_ready:
+        for name in ("observations", "actions", "values", "log_probs", "advantages", "returns"):
+            self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
+        self.generator_ready = True
+    # RolloutBuffer._get_samples' arrays (actions cast to float32, the rest flattened), as views
+    cols = [torch.as_tensor(a) for a in (self.observations, self.actions.astype(np.float32, copy=False),
+                                          self.values.reshape(n), self.log_probs.reshape(n),
+                                          self.advantages.reshape(n), self.returns.reshape(n))]
+    batch_size = n if batch_size is None else batch_size
+    for start in range(0, n, batch_size):
+        rows = torch.from_numpy(indices[start:start + batch_size])
+        yield RolloutBufferSamples(*(torch.index_select(c, 0, rows) for c in cols))  # ~4x faster than c[rows]
 
 
 def _local_dim(venv) -> int:
@@ -358,7 +411,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, argv: lis
     venv = wrap_normalize(cfg, make_env(cfg, seed=cfg.env_seed + done_steps), ckpt_vn)
     if ckpt is not None:
         model = load_model(ckpt, cfg.algo, env=venv)
-        lean_rollout_forward(model.policy)
+        lean_gaussian_passes(model.policy)
+        lean_rollout_buffer(model)
     else:
         model = make_model(cfg, venv)
     part = run / "logs" / f"part_{len(sessions):03d}"
