@@ -1,6 +1,7 @@
 """The batch's evaluate_sense in one compiled call (envs._kernels.sense_serial / sense_parallel:
 worlds in blocks of SENSE_BLOCK, a prange in the parallel build) against the Python path it
-replaces (the rig's mocap sample, the reference, the baseline's ground tick, evaluate_observe):
+replaces (the rig's mocap sample, the reference, the baseline's ground tick or, with the
+residual_acceleration types, the measurement held for the next act's tick, evaluate_observe):
 the same floats in every world, whichever block it falls in."""
 
 import gymnasium as gym
@@ -28,7 +29,8 @@ def _twins(kwargs, n, mode="NextStep", env_id=B):
 
 def _arrays(core):
     rig = core.rig
-    return (core.obs, core.ev, core.base_u, core.nonfinite, core.sim.state, core.ref, core.ref_la, rig._psi, rig._vel,
+    held = () if core._held is None else tuple(getattr(core._held, f) for f in core_mod._HELD_FIELDS)
+    return held + (core.obs, core.ev, core.base_u, core.nonfinite, core.sim.state, core.ref, core.ref_la, rig._psi, rig._vel,
             rig._meas.position, rig._meas.rotation, rig._meas.xi, rig._meas.psi, rig._heads, rig._pos_buf,
             rig.rng.state)
 
@@ -56,12 +58,31 @@ def _run(a, b, steps, scale, seed=0):
     (dict(action_type="residual", domain_randomization=True, max_episode_steps=40, residual_scale=1.0), 33, "SameStep"),
     (dict(action_type="thrust_torque", task="track", trajectory="circle"), 40, "Disabled"),
     (dict(action_type="residual", task="track", trajectory="circle"), 5, "NextStep"),  # the serial build
+    # residual_acceleration: the held measurement; the headline's env (random reference, DR, lab gusts, platform)
+    (dict(action_type="residual_acceleration", task="track", trajectory="random", domain_randomization=True,
+          disturbance="lab", start=["hover", "launch_platform"], residual_scale=1.0), 70, "NextStep"),
+    (dict(action_type="residual_acceleration", max_episode_steps=40, safety="geofence"), 33, "SameStep"),
+    (dict(action_type="residual_acceleration", task="track", trajectory="circle"), 5, "NextStep"),  # serial
 ])
 def test_sense_kernel_equals_the_python_path(kwargs, n, mode):
     a, b = _twins(kwargs, n, mode)
     kernel = a.unwrapped._core._sense[0]
     assert kernel is (K.sense_parallel if n >= 16 else K.sense_serial)
     _run(a, b, 60, 0.6)
+
+
+@pytest.mark.parametrize("kwargs,n", [
+    (dict(action_type="residual_acceleration", task="track", trajectory="random"), 40),
+    (dict(action_type="motor"), 20),
+])
+def test_quadcopter_sense_kernel_equals_the_python_path(kwargs, n):
+    a, b = _twins(kwargs, n, env_id=Q)
+    _run(a, b, 40, 0.4)
+
+
+def test_quadcopter_residual_keeps_the_python_path():
+    env = gym.make_vec(Q, num_envs=20, action_type="residual")
+    assert env.unwrapped._core._sense is None  # its tick is the quadcopter's, not the kernel's
 
 
 def test_sense_kernel_refills_a_reference_window(monkeypatch):
@@ -76,15 +97,20 @@ def test_sense_kernel_refills_a_reference_window(monkeypatch):
     assert len(bases) >= 3  # negative control: the window did move
 
 
-def test_sense_kernel_placeholder_rows_in_a_later_block():
+@pytest.mark.parametrize("action_type", ["residual", "residual_acceleration"])
+def test_sense_kernel_placeholder_rows_in_a_later_block(action_type):
     # a world of the second block whose measurement is not finite: the tick replaces its row and
-    # flags it in both paths; every other world is unchanged
-    a, b = _twins(dict(action_type="residual"), 70)
+    # flags it in both paths (residual_acceleration: at the next act, on the held sample); every
+    # other world is unchanged
+    a, b = _twins(dict(action_type=action_type), 70)
     _run(a, b, 5, 0.3)
     for e in (a, b):
         core = e.unwrapped._core
         core.rig._pos_buf[:, 45, 0] = np.nan  # the whole delay line: the delayed sample too
         core.evaluate_sense()
+        if action_type == "residual_acceleration":
+            core.act(np.zeros((70, 3), dtype=np.float32))
+            core.evaluate_sense()
     _assert_same(a, b)
     core = a.unwrapped._core
     assert core.nonfinite[45] and core.nonfinite.sum() == 1

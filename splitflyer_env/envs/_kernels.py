@@ -294,14 +294,16 @@ SENSE_BLOCK = 32  # worlds per task of the parallel sense pass
 def _sense_impl(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, board_yaw, last_pos, vel, fresh, m_pos,
                 m_rot, m_xi, streams, m_psi, table, no_table, ref_kind, win_rows, win_base, win_last, amp, omega, phase,
                 center, dt, la_steps, step, ref, ref_la, gyro, tick, F, I, B, C, no_det, yaw0, armed, no_rot, bad,
-                crashed, nonfinite, action, consts, ev, base_u, obs):
-    """The core's ``evaluate_sense`` of the motor / thrust_torque / bicopter residual action types
-    on every world: the rig's mocap sample (noise drawn from ``streams``), the reference
-    (:func:`update_reference` from ``ref_kind``'s source, if ``tick`` or not ``REF_TABLE``; else
-    the evaluation looks ``table`` up), with ``tick`` the bicopter baseline's ground tick into
-    ``base_u`` (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`, non-finite rows
-    replaced and flagged, non-finite commands zeroed), and :func:`evaluate_observe`. ``worlds``
-    is ``arange(N)`` (row j of every measurement array is world j).
+                hold, h_pos, h_vel, h_rot, h_xi, h_gyro, h_psi, crashed, nonfinite, action, consts, ev, base_u, obs):
+    """The core's ``evaluate_sense`` of every action type on every world: the rig's mocap sample
+    (noise drawn from ``streams``), the reference (:func:`update_reference` from ``ref_kind``'s
+    source, if ``tick``, ``hold`` or not ``REF_TABLE``; else the evaluation looks ``table`` up),
+    with ``tick`` the bicopter baseline's ground tick into ``base_u``
+    (:func:`~splitflyer_env.controllers.firmware.ground_tick_rows`, non-finite rows replaced and
+    flagged, non-finite commands zeroed), with ``hold`` (the residual_acceleration types, whose
+    tick runs in the next act) the sample copied into the held measurement ``h_*``, and
+    :func:`evaluate_observe`. ``worlds`` is ``arange(N)`` (row j of every measurement array is
+    world j).
 
     Worlds in blocks of ``SENSE_BLOCK`` (a ``prange`` in the parallel build): every world's floats
     are those of one pass over all worlds, since no world reads another's rows. Every block's
@@ -309,7 +311,7 @@ def _sense_impl(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, b
     Returns ``STEP_OK``, ``STEP_REFILL`` (a ReferenceWindow must be refilled first; nothing was
     changed) or ``STEP_TICK_ERROR`` - the tick's error code (the tick changed nothing)."""
     n = x.shape[0]
-    lookup = tick or ref_kind != REF_TABLE
+    lookup = tick or hold or ref_kind != REF_TABLE
     if lookup and ref_kind == REF_WINDOW and not window_fresh(win_base, win_rows.shape[1], win_last, la_steps, step, 0):
         return STEP_REFILL
     tab = no_table if lookup else table
@@ -328,6 +330,13 @@ def _sense_impl(x, worlds, mnoise, sp, heads, pos_buf, rot_buf, psi_hist, psi, b
             codes[b] = ground_tick_check(rows, m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi], m_xi[lo:hi], gyro[lo:hi],
                                          no_det, ref[lo:hi], yaw0, no_rot, no_rot, True, bad[lo:hi], C)
         else:
+            if hold:  # the core's _hold: the measurement the next act's tick reads
+                h_pos[lo:hi] = m_pos[lo:hi]
+                h_vel[lo:hi] = vel[lo:hi]
+                h_rot[lo:hi] = m_rot[lo:hi]
+                h_xi[lo:hi] = m_xi[lo:hi]
+                h_gyro[lo:hi] = gyro[lo:hi]
+                h_psi[lo:hi] = m_psi[lo:hi]
             evaluate_observe(tab, la_steps, ref[lo:hi], ref_la[lo:hi], x[lo:hi], crashed[lo:hi], nonfinite[lo:hi],
                              action[lo:hi], consts, step[lo:hi], ev[lo:hi], m_pos[lo:hi], vel[lo:hi], m_rot[lo:hi],
                              gyro[lo:hi], m_psi[lo:hi], base_u[lo:hi], obs[lo:hi])

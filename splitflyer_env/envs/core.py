@@ -359,24 +359,35 @@ class FlightTaskCore:
     def _bicopter_tick(self):
         """The compiled steps' ground-tick arguments: ``tick``, the bicopter baseline's software
         ``F, I, B, C`` and its tick's ``no_det, yaw0, armed, no_rot, bad`` (placeholders, and
-        ``tick`` False, without a controller)."""
+        ``tick`` False, without a controller or where the tick runs in the act, with the
+        residual_acceleration types)."""
         n = self.N
-        if self.controller is None:
+        if self.controller is None or self.residual_acceleration:
             return (False, np.zeros((n, 0)), np.zeros((n, 0), dtype=np.int64), np.zeros((n, 0), dtype=bool),
                     np.zeros(0), np.zeros(0), np.zeros(1), np.ones(n, dtype=bool), np.zeros((0, 3, 3)),
                     np.zeros(n, dtype=bool))
         sw = self.controller.software
         return (True, *sw.firmware, sw._no_det, sw._yaw0, sw._ones, sw._no_body, sw._bad)
 
+    def _hold_args(self):
+        """The sense kernel's ``hold`` and held-measurement arguments (:meth:`_hold`'s fields;
+        zero-row placeholders, and ``hold`` False, but with the residual_acceleration types)."""
+        h = self._held
+        if h is None:
+            return (False, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 2)),
+                    np.zeros((0, self.rig.n_imu, 3)), np.zeros(0))
+        return (True, *(getattr(h, name) for name in _HELD_FIELDS))
+
     def _sense_plan(self):
         """(kernel, arguments) of :meth:`evaluate_sense` in one compiled call
         (:func:`~._kernels.sense_serial` / ``sense_parallel`` by batch size: worlds in blocks on
         the threads), or None where it takes the Python path: the boards' own attitude
-        estimators, a rig drawing its noise outside the kernels, the residual_acceleration types
-        and the quadcopter residual."""
+        estimators, a rig drawing its noise outside the kernels and the quadcopter residual (its
+        tick is the quadcopter's). The residual_acceleration types hold the sample for the next
+        act (their tick runs there)."""
         rig = self.rig
-        if (rig._fast_measure is None or rig._onboard_att or self.residual_acceleration
-                or (self.controller is not None and self.is_quad)):
+        if (rig._fast_measure is None or rig._onboard_att
+                or (self.controller is not None and self.is_quad and not self.residual_acceleration)):
             return None
         n, m = self.N, rig._meas
         sim = self.sim
@@ -384,7 +395,8 @@ class FlightTaskCore:
         args = (sim.state, rig._all, rig._mnoise, rig._sp, rig._heads, rig._pos_buf, rig._rot_buf, rig._psi_hist,
                 rig._psi, rig.board_yaw, rig._last_pos, rig._vel, rig._fresh, m.position, m.rotation, m.xi,
                 rig.rng.state, m.psi, table, self._no_table, *source, self.dt, self.lookahead, self.step_count,
-                self.ref, self.ref_la, rig._gyro, *self._bicopter_tick(), self._crashed_view, self.nonfinite, self.action,
+                self.ref, self.ref_la, rig._gyro, *self._bicopter_tick(), *self._hold_args(), self._crashed_view,
+                self.nonfinite, self.action,
                 self.consts, self.ev, self.base_u, self.obs)
         kernel = K.sense_parallel if n >= dynamics.PARALLEL_MIN_WORLDS else K.sense_serial
         return kernel, args
