@@ -12,7 +12,9 @@ where an env-step's time goes (physics, firmware, sensors, task, the shell;
 :func:`splitflyer_env.bench_envs.bench_step_parts`, and for one multi-agent arena
 :func:`splitflyer_env.multiagent.bench.bench_ma_step_parts`). The ``target`` lines at the end
 give each target of issue 19 with the current tree's figure against the issue's absolute one
-(``--train`` adds end-to-end PPO training on the fast headline recipe, or ``--train-config``).
+(``--train`` adds the training lines: end-to-end PPO env-steps/s of the headline config, and the
+seconds to train the headline policy with the fast headline recipe; ``--train-config`` one config
+for both).
 
 The issue's targets are ratios against 2806791: ``--against REV`` (a revision, checked out as a
 temporary git worktree) or ``--against-path DIR`` (an existing checkout) measures every target
@@ -29,7 +31,6 @@ import argparse
 import contextlib
 import os
 import platform
-from pathlib import Path
 
 import numpy as np
 
@@ -70,23 +71,27 @@ def bench_physics(worlds=(1, 64, 1024, 4096), substeps: int = 10, repeats: int =
     return out
 
 
-def target_lines(rows: list[tuple[str, float]], train_rate: float | None = None, quick: bool = False) -> list[str]:
-    """One line per target of issue 19 from the current tree's ``rows`` (its figure against the
-    issue's absolute one; the issue's ratios need ``--against``)."""
+def target_lines(rows: list[tuple[str, float]], train_values: dict[str, float] | None = None, quick: bool = False,
+                 train_config: str | None = None) -> list[str]:
+    """One line per target of issue 19 from the current tree's ``rows`` and ``train_values`` (the
+    training lines' figures by target name): its figure against the issue's absolute one (the
+    issue's ratios need ``--against``)."""
     from .bench_compare import BASELINE_REV, fmt, targets
+    from .bench_worker import TRAIN_KINDS
 
-    by_label = dict(rows)
+    by_label, train_values = dict(rows), train_values or {}
     out = []
-    for t in targets(quick=False):
-        value = train_rate if t.spec["kind"] == "train" else by_label.get(t.row)
-        head = f"target {t.name} {t.unit}"
+    for t in targets(quick=False, train_config=train_config):
+        training = t.spec["kind"] in TRAIN_KINDS
+        value = train_values.get(t.name) if training else by_label.get(t.row)
+        head = f"target {t.name} {t.unit}" if t.is_target else f"{t.name} {t.unit} (for information)"
+        ratio = f"ratio >= {t.ratio:g}x: --against {BASELINE_REV}" if t.is_target else f"ratio: --against {BASELINE_REV}"
         if value is None:
-            why = "--quick" if quick else ("no --train" if t.spec["kind"] == "train" else "row not run")
-            out.append(f"{head}: not measured ({why}); >= {fmt(t.absolute)} and >= {t.ratio:g}x {BASELINE_REV}")
+            why = "--quick" if quick else ("no --train" if training else "row not run")
+            out.append(f"{head}: not measured ({why}); absolute {t.bound()}; {ratio}")
             continue
-        verdict = "reached" if value >= t.absolute else "not reached"
-        out.append(f"{head}: {fmt(value)}, absolute >= {fmt(t.absolute)} {verdict}; ratio >= {t.ratio:g}x: "
-                   f"--against {BASELINE_REV}")
+        reached = value <= t.absolute if t.lower_is_better else value >= t.absolute
+        out.append(f"{head}: {fmt(value)}, absolute {t.bound()} {'reached' if reached else 'not reached'}; {ratio}")
     return out
 
 
@@ -100,7 +105,8 @@ def main(argv=None) -> int:
                     help="only the env and multi-agent rows whose label contains TEXT (no physics rows); "
                          "with --against: only the targets whose name contains TEXT")
     ap.add_argument("--train", action="store_true",
-                    help="also time end-to-end PPO training (the fast headline recipe, or --train-config)")
+                    help="also time end-to-end PPO training (the headline config's env-steps/s, the fast headline "
+                         "recipe's time to the headline policy; or --train-config for both)")
     cmp = ap.add_argument_group("comparison against a baseline (issue 19's ratios)")
     src = cmp.add_mutually_exclusive_group()
     src.add_argument("--against", metavar="REV", help="baseline revision (a temporary git worktree), e.g. 2806791")
@@ -108,15 +114,16 @@ def main(argv=None) -> int:
     cmp.add_argument("--rounds", type=int, default=3, help="baseline / current pairs per target (default 3)")
     cmp.add_argument("--no-train", action="store_true", help="skip the training target (the longest row)")
     cmp.add_argument("--train-config", default=None, metavar="TOML",
-                     help="training config in both trees, relative to each tree's root (default: the fast headline "
-                          "recipe in the current tree, the headline config in the baseline)")
+                     help="training config of both training lines and both trees, relative to each tree's root "
+                          "(default: the headline config's env-steps/s in both trees; the time to the headline policy "
+                          "with the fast headline recipe in the current tree, the headline config in the baseline)")
     cmp.add_argument("--json", metavar="PATH", help="save every rate, the machine and both revisions")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
     if args.rounds < 1:
         ap.error(f"--rounds must be at least 1, got {args.rounds}")
-    from .bench_compare import FAST_HEADLINE_CONFIG, BenchError
+    from .bench_compare import BenchError
     if args.against is not None or args.against_path is not None:
         from . import bench_compare
 
@@ -160,21 +167,21 @@ def main(argv=None) -> int:
             rows += bench_multiagent(repeats=repeats, min_time=min_time, cases=pick(MA_CASES))
         if args.only is None or "part" in args.only:
             rows += bench_ma_step_parts(repeats=repeats, min_time=min_time, worlds=(1, 8) if args.quick else (1, 1024))
-    train_rate = None
+    train_values = {}
     if args.train:
-        from .bench_compare import REPO, run_child, targets
+        from .bench_compare import REPO, run_child, train_targets, tree_spec
 
-        config = args.train_config or FAST_HEADLINE_CONFIG
-        spec = targets(quick=args.quick, train_config=config)[-1].spec
-        train_rate = run_child(REPO, [spec], min(repeats, 2), 0.0, REPO)["rates"][0]
-        rows.append((f"train PPO {Path(config).stem} env-steps/s", train_rate))
+        for t in train_targets(quick=args.quick, train_config=args.train_config):
+            train_values[t.name] = run_child(REPO, [tree_spec(t.spec, "current")], min(repeats, 2), 0.0,
+                                             REPO)["rates"][0]
+            rows.append((f"{t.name} {t.unit}", train_values[t.name]))
     if not rows:
         ap.error(f"--only {args.only!r} matches no row")
     width = max(len(label) for label, _ in rows)
     for label, value in rows:
         print(f"{label:<{width}}  {value:>14,.1f}")
     print()
-    for line in target_lines(rows, train_rate, quick=args.quick):
+    for line in target_lines(rows, train_values, quick=args.quick, train_config=args.train_config):
         print(line)
     return 0
 

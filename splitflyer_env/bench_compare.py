@@ -17,10 +17,12 @@ also on Ctrl-C or an error); its numba kernels compile on first use (a few minut
 row, once per run: ``--against-path`` on a kept checkout reuses its cache). Each child imports
 ``splitflyer_env`` from its own tree (``PYTHONPATH`` = the tree, working directory outside the
 repository, so the editable install of the current tree cannot shadow the baseline) and refuses
-to run if it got the wrong one. The training row runs ``train.throughput.measure`` of each tree
-from that tree's root, with the config's own num_envs, rollout, batch, epochs and threads: the
-recipe that trains the headline policy in each tree (the current tree's fast recipe, the baseline's
-headline config; ``--train-config`` runs one config in both); both recipes are printed.
+to run if it got the wrong one. The training rows run ``train.throughput.measure`` of each tree
+from that tree's root, with the config's own num_envs, rollout, batch, epochs and threads
+(:func:`train_targets`): the headline config's env-steps/s in both trees (for information), and
+the target, the time to train the headline policy: the recipe's env-steps at that rate, the
+current tree's fast recipe against the baseline's headline config (the issue's 3.5x is its
+211 s -> 60 s; ``--train-config`` runs one config in both); the recipes are printed.
 ``--quick``: small sizes, one short repeat, to check that it runs (figures not meaningful).
 """
 
@@ -68,9 +70,18 @@ class Target:
     name: str
     unit: str
     spec: dict
-    ratio: float
+    ratio: float | None  # None: a line for information (printed, not one of the issue's targets)
     absolute: float
     row: str | None = None  # the label of the same measurement among python -m splitflyer_env.bench's rows
+    lower_is_better: bool = False  # a time (the training target), not a rate: the ratio is baseline / current
+
+    @property
+    def is_target(self) -> bool:
+        return self.ratio is not None
+
+    def bound(self) -> str:
+        """The issue's absolute figure as a bound: ``>= 10 M``, ``<= 60``."""
+        return f"{'<=' if self.lower_is_better else '>='} {fmt(self.absolute)}"
 
 
 def _env_target(label: str, ratio: float, absolute: float, quick_n: int | None = None) -> Target:
@@ -119,16 +130,31 @@ def targets(quick: bool = False, train: bool = True, train_config: str | None = 
         _marl_target("marl vector residual      1024 x 2 agents world-steps/s", 1.9, 500e3, 8 if quick else None),
     ]
     if train:
-        rollouts = 1 if quick else 8
-        if train_config is None:
-            name = f"train PPO {Path(FAST_HEADLINE_CONFIG).stem} (baseline: {Path(HEADLINE_CONFIG).stem})"
-            spec = dict(kind="train", args=dict(config=FAST_HEADLINE_CONFIG, rollouts=rollouts),
-                        baseline_args=dict(config=HEADLINE_CONFIG, rollouts=rollouts))
-        else:
-            name, spec = f"train PPO {Path(train_config).stem}", dict(kind="train", args=dict(config=train_config,
-                                                                                             rollouts=rollouts))
-        out.append(Target(name, "env-steps/s", spec, 3.5, 40e3))
+        out += train_targets(quick, train_config)
     return out
+
+
+def train_targets(quick: bool = False, train_config: str | None = None) -> list[Target]:
+    """Issue 19's training target and a line for information.
+
+    * ``train PPO <config>`` (information): end-to-end env-steps/s of one config in both trees, by
+      default the headline config :data:`HEADLINE_CONFIG` (the engine's gain on an unchanged
+      recipe), against the issue's absolute 40 k.
+    * ``train time to the headline policy`` (the target): seconds to train the headline policy in
+      each tree, the recipe's ``total_timesteps`` at its sustained rate: the current tree's
+      :data:`FAST_HEADLINE_CONFIG`, the baseline's :data:`HEADLINE_CONFIG` (its only recipe that
+      trains it: 3 M env-steps; the issue's 211 s). The issue's 3.5x is 211 s -> 60 s (its
+      wall-clock budget); ``train_config`` times one config in both trees instead.
+    """
+    rollouts = 1 if quick else 8
+    fast, head = train_config or FAST_HEADLINE_CONFIG, train_config or HEADLINE_CONFIG
+    rate = Target(f"train PPO {Path(head).stem}", "env-steps/s",
+                  dict(kind="train", args=dict(config=head, rollouts=rollouts)), None, 40e3)
+    what = Path(fast).stem if fast == head else f"{Path(fast).stem} (baseline: {Path(head).stem})"
+    spec = dict(kind="train_time", args=dict(config=fast, rollouts=rollouts))
+    if fast != head:
+        spec["baseline_args"] = dict(config=head, rollouts=rollouts)
+    return [rate, Target(f"train time to the headline policy, {what}", "s", spec, 3.5, 60.0, lower_is_better=True)]
 
 
 def tree_spec(spec: dict, tree: str) -> dict:
@@ -156,25 +182,35 @@ class Result:
 
     @property
     def best(self) -> tuple[float, float]:
-        return max(self.baseline, default=float("nan")), max(self.current, default=float("nan"))
+        """Each tree's best round: the highest rate, or the shortest time."""
+        pick = min if self.target.lower_is_better else max
+        return pick(self.baseline, default=float("nan")), pick(self.current, default=float("nan"))
 
-    @property
-    def ratio(self) -> float:
-        b, c = self.best
+    def _gain(self, b: float, c: float) -> float:
+        if self.target.lower_is_better:
+            return b / c if c > 0 else float("nan")
         return c / b if b > 0 else float("nan")
 
     @property
+    def ratio(self) -> float:
+        """How many times faster the current tree is: current / baseline rate, baseline / current time."""
+        return self._gain(*self.best)
+
+    @property
     def paired(self) -> list[float]:
-        """Each round's current / baseline (the spread says how much the machine moved)."""
-        return [c / b for b, c in zip(self.baseline, self.current, strict=False) if b > 0]
+        """Each round's ratio (the spread says how much the machine moved)."""
+        return [self._gain(b, c) for b, c in zip(self.baseline, self.current, strict=False) if b > 0 and c > 0]
 
     @property
     def met(self) -> bool:
-        return self.error is None and self.ratio >= self.target.ratio
+        """The ratio reached (False for a line for information)."""
+        return self.error is None and self.target.is_target and self.ratio >= self.target.ratio
 
     @property
     def absolute_met(self) -> bool:
-        return self.error is None and self.best[1] >= self.target.absolute
+        c = self.best[1]
+        return self.error is None and (c <= self.target.absolute if self.target.lower_is_better
+                                       else c >= self.target.absolute)
 
     def as_dict(self) -> dict:
         b, c = self.best
@@ -213,7 +249,7 @@ def compare(tgts: list[Target], rounds: int, runner: Runner, progress: Callable[
 # ----------------------------------------------------------------------------- child processes
 def _warm_up_spec(spec: dict) -> dict:
     """``spec`` as run once to compile / load the caches (training: one update is enough)."""
-    return {**spec, "args": {**spec["args"], "rollouts": 1}} if spec["kind"] == "train" else spec
+    return {**spec, "args": {**spec["args"], "rollouts": 1}} if spec["kind"] in bench_worker.TRAIN_KINDS else spec
 
 
 def _child_cmd(job: dict) -> list[str]:
@@ -232,7 +268,7 @@ def run_child(tree: Path, specs: list[dict], repeats: int, min_time: float, work
     failed (with the end of its stderr)."""
     tree = Path(tree).resolve()
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    cwd = tree if any(s["kind"] == "train" for s in specs) else workdir
+    cwd = tree if any(s["kind"] in bench_worker.TRAIN_KINDS for s in specs) else workdir
     job = dict(tree=str(tree), specs=specs, repeats=repeats, min_time=min_time)
     out = subprocess.run(_child_cmd(job), capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout)
     if out.returncode == bench_worker.WRONG_TREE:
@@ -315,13 +351,17 @@ def table(results: list[Result]) -> list[str]:
     for res in results:
         t = res.target
         b, c = res.best
+        absolute = f"absolute {'reached' if res.absolute_met else 'not reached'}"
         if res.error is not None:
             verdict = f"ERROR ({res.error.splitlines()[-1][:90]})"
+        elif not t.is_target:
+            verdict = f"for information; {absolute}"
         else:
-            verdict = ("met" if res.met else "NOT MET") + f"; absolute {'reached' if res.absolute_met else 'not reached'}"
+            verdict = ("met" if res.met else "NOT MET") + f"; {absolute}"
         p = res.paired
         spread = f"{res.ratio:.2f}x" + (f" ({min(p):.2f}-{max(p):.2f})" if len(p) > 1 else "")
-        rows.append((t.name, t.unit, fmt(b), fmt(c), spread, f">= {t.ratio:g}x", f">= {fmt(t.absolute)}", verdict))
+        rows.append((t.name, t.unit, fmt(b), fmt(c), spread, f">= {t.ratio:g}x" if t.is_target else "-", t.bound(),
+                     verdict))
     w = [max(len(r[k]) for r in (head, *rows)) for k in range(len(head))]
 
     def line(r):  # names and verdicts to the left, numbers to the right
@@ -363,7 +403,8 @@ def main(args) -> int:
         for name in TREES:
             t0 = time.perf_counter()
             print(f"warm-up of the {name} tree (numba compiles on first use) ...", flush=True)
-            specs = sorted((_warm_up_spec(tree_spec(t.spec, name)) for t in tgts), key=lambda s: s["kind"] == "train")
+            specs = sorted((_warm_up_spec(tree_spec(t.spec, name)) for t in tgts),
+                           key=lambda s: s["kind"] in bench_worker.TRAIN_KINDS)
             try:
                 out = run_child(trees[name], specs, 1, 0.0, workdir)
                 recipes[name] = out.get("recipes", {})
@@ -386,8 +427,10 @@ def main(args) -> int:
           f"repeats each{' (--quick: not meaningful)' if quick else ''}")
     for ln in table(results):
         print(ln)
-    n_met = sum(r.met for r in results)
-    print(f"{n_met} of {len(results)} targets met; load average (1 min) before {load0[0]:.2f}, after {load1[0]:.2f}, "
+    n_met, n_targets = sum(r.met for r in results), sum(r.target.is_target for r in results)
+    info_lines = len(results) - n_targets
+    print(f"{n_met} of {n_targets} targets met" + (f" (and {info_lines} line{'s' * (info_lines > 1)} for "
+                                                    f"information)" if info_lines else "") + "; load average (1 min) before {load0[0]:.2f}, after {load1[0]:.2f}, "
           f"{info['cores']} cores; {time.perf_counter() - t_start:.0f} s")
     if args.json:
         doc = dict(baseline=base_rev, current=describe(REPO), machine=info, load_before=load0, load_after=load1,

@@ -9,8 +9,9 @@ nothing of the package at module level and uses only public APIs that the baseli
 ``splitflyer_v0.parallel_env``, ``SplitFlyerMultiAgentVectorEnv`` and ``train.throughput.measure``.
 
 Child protocol: ``python -c <runpy of this file> JSON`` with JSON ``{"tree": DIR, "specs": [...],
-"repeats": R, "min_time": S}``; each spec is ``{"kind": "physics" | "env" | "marl" | "train",
-"args": {...}}`` (the keyword arguments of the ``*_rate`` function of that kind). The child first
+"repeats": R, "min_time": S}``; each spec is ``{"kind": "physics" | "env" | "marl" | "train" |
+"train_time", "args": {...}}`` (the keyword arguments of the function of that kind, :data:`KINDS`;
+``train_time`` is in seconds, every other kind a rate). The child first
 checks that ``splitflyer_env`` (and ``train`` for a training spec) was imported from ``DIR`` and
 exits with status 3 if not (an editable install or a stray ``sys.path`` entry would otherwise
 time the wrong tree silently). It prints one line ``RESULT {"file": ..., "rates": [...]}``.
@@ -122,7 +123,8 @@ def train_recipe(config: str) -> dict:
     from train.config import load
 
     cfg = load(config)
-    return dict(num_envs=cfg.num_envs, n_steps=cfg.ppo.n_steps, rollout=cfg.num_envs * cfg.ppo.n_steps,
+    return dict(total_timesteps=cfg.total_timesteps, num_envs=cfg.num_envs, n_steps=cfg.ppo.n_steps,
+                rollout=cfg.num_envs * cfg.ppo.n_steps,
                 batch_size=cfg.ppo.batch_size, n_epochs=cfg.ppo.n_epochs, torch_threads=cfg.torch_threads,
                 numba_threads=cfg.numba_threads)
 
@@ -140,7 +142,18 @@ def train_rate(config: str, rollouts: int = 8, repeats: int = 2, min_time: float
                for _ in range(repeats))
 
 
-KINDS = {"physics": physics_rate, "env": env_rate, "marl": marl_rate, "train": train_rate}
+def train_time(config: str, rollouts: int = 8, repeats: int = 2, min_time: float = 0.0) -> float:
+    """Seconds to train this tree's ``config`` to its end: the env-steps it runs (``total_timesteps``
+    in whole updates, as SB3 rounds it up) at the rate of :func:`train_rate` (sustained training;
+    the start-up before the first update, a few seconds, is not in it: ``train.fast_headline``'s
+    report times whole runs)."""
+    r = train_recipe(config)
+    steps = -(-r["total_timesteps"] // r["rollout"]) * r["rollout"]
+    return steps / train_rate(config, rollouts, repeats, min_time)
+
+
+KINDS = {"physics": physics_rate, "env": env_rate, "marl": marl_rate, "train": train_rate, "train_time": train_time}
+TRAIN_KINDS = ("train", "train_time")  # run from the tree's root, import its train package
 
 
 def run_spec(spec: dict, repeats: int, min_time: float) -> float:
@@ -165,16 +178,17 @@ def imported_from(tree: str | os.PathLike, modules=("splitflyer_env",)) -> str |
 def main(argv: list[str] | None = None) -> int:
     job = json.loads((argv if argv is not None else sys.argv[1:])[0])
     specs = job["specs"]
-    wrong = imported_from(job["tree"], ("splitflyer_env", "train") if any(s["kind"] == "train" for s in specs)
-                          else ("splitflyer_env",))
+    training = any(s["kind"] in TRAIN_KINDS for s in specs)
+    wrong = imported_from(job["tree"], ("splitflyer_env", "train") if training else ("splitflyer_env",))
     if wrong:
         print(f"bench worker: refusing to time the wrong tree: {wrong}", file=sys.stderr)
         return WRONG_TREE
     import splitflyer_env
 
     extra = {}
-    if any(s["kind"] == "train" for s in specs):
-        extra["recipes"] = {s["args"]["config"]: train_recipe(s["args"]["config"]) for s in specs if s["kind"] == "train"}
+    if training:
+        extra["recipes"] = {s["args"]["config"]: train_recipe(s["args"]["config"]) for s in specs
+                            if s["kind"] in TRAIN_KINDS}
     rates = [run_spec(s, job["repeats"], job["min_time"]) for s in specs]
     print(RESULT_TAG + json.dumps({"file": splitflyer_env.__file__, "rates": rates, **extra}), flush=True)
     return 0

@@ -73,41 +73,82 @@ def test_compare_stops_on_a_wrong_tree():
         bc.compare([_target("a")], 1, runner)
 
 
+def test_time_targets_take_the_shortest_round_and_invert_the_ratio():
+    """A time (the training target): each tree's best round is its shortest, the ratio is baseline /
+    current, the absolute figure a ceiling; a line for information is printed but never met."""
+    t = bc.Target("train time", "s", dict(kind="train_time", args={}, tag="t"), 3.5, 60.0, lower_is_better=True)
+    res = bc.Result(t, baseline=[170.0, 160.0], current=[50.0, 44.0])
+    assert res.best == (160.0, 44.0) and res.ratio == pytest.approx(160 / 44) and res.met and res.absolute_met
+    assert res.paired == pytest.approx([170 / 50, 160 / 44])
+    slow = bc.Result(t, baseline=[160.0], current=[64.0])  # negative control: 2.5x, over the 60-s ceiling
+    assert not slow.met and not slow.absolute_met
+    info = bc.Result(bc.Target("train PPO", "env-steps/s", dict(kind="train", args={}), None, 40e3),
+                     baseline=[20e3], current=[50e3])
+    assert info.ratio == pytest.approx(2.5) and not info.met and info.absolute_met
+    lines = bc.table([res, slow, info])
+    assert "3.64x (3.40-3.64)" in lines[1] and ">= 3.5x" in lines[1] and "<= 60" in lines[1] and " met;" in lines[1]
+    assert "NOT MET; absolute not reached" in lines[2]
+    assert "for information; absolute reached" in lines[3] and ">= 40 k" in lines[3]
+
+
 def test_targets_are_the_issue_and_the_default_rows():
     tgts = bc.targets()
     names = [t.name for t in tgts]
-    assert names[:2] == ["physics N=1024", "physics N=4096"] and names[-1].startswith("train PPO")
-    assert {t.ratio for t in tgts} == {2.0, 2.2, 2.4, 1.9, 3.5}
+    assert names[:2] == ["physics N=1024", "physics N=4096"]
+    assert names[-2] == "train PPO bicopter_residual_acceleration_ppo" and not tgts[-2].is_target
+    assert names[-1].startswith("train time to the headline policy") and tgts[-1].lower_is_better
+    assert {t.ratio for t in tgts if t.is_target} == {2.0, 2.2, 2.4, 1.9, 3.5}
     for t in tgts:
         json.dumps(t.spec)  # a child gets its spec as JSON
     # the default run's target lines: one per target, its figure against the absolute one
     rows = [(t.row, 2 * t.absolute if i % 2 else 0.5 * t.absolute) for i, t in enumerate(tgts) if t.row]
     lines = target_lines(rows)
-    assert len(lines) == len(tgts) and all(ln.startswith("target ") for ln in lines)
+    assert len(lines) == len(tgts) and all(ln.startswith("target ") for ln in lines[:-2])
     assert "physics N=1024 world-steps/s: 5 M, absolute >= 10 M not reached" in lines[0]
     assert "physics N=4096 world-steps/s: 20 M, absolute >= 10 M reached" in lines[1]
-    assert "not measured (no --train)" in lines[-1]
-    assert len(bc.targets(quick=True, train=False)) == len(tgts) - 2  # one physics size, no training
+    assert "not measured (no --train)" in lines[-1] and "(for information)" in lines[-2]
+    timed = target_lines(rows, {tgts[-1].name: 45.0, tgts[-2].name: 30e3})
+    assert "s: 45, absolute <= 60 reached; ratio >= 3.5x" in timed[-1]
+    assert "env-steps/s (for information): 30 k, absolute >= 40 k not reached" in timed[-2]
+    assert len(bc.targets(quick=True, train=False)) == len(tgts) - 3  # one physics size, no training
 
 
-def test_training_target_times_each_trees_headline_recipe():
-    """By default the current tree runs the fast headline recipe and the baseline tree its headline
-    config (the baseline has no fast recipe); ``train_config`` runs one config in both trees, and
-    every other target is the same spec in both."""
+def test_training_targets_time_each_trees_headline_recipe():
+    """The target times the fast headline recipe in the current tree and the headline config in the
+    baseline tree (the baseline has no fast recipe), in seconds to the end of each one's schedule;
+    the line for information runs the headline config in both; ``train_config`` runs one config
+    everywhere, and every other target is the same spec in both trees."""
     from train.config import load
 
-    train = bc.targets()[-1]
+    info, train = bc.targets()[-2:]
     cur, base = bc.tree_spec(train.spec, "current"), bc.tree_spec(train.spec, "baseline")
     assert cur["args"]["config"] == bc.FAST_HEADLINE_CONFIG and base["args"]["config"] == bc.HEADLINE_CONFIG
+    assert cur["kind"] == base["kind"] == "train_time" and (train.ratio, train.absolute) == (3.5, 60.0)
     assert set(cur) == set(base) == {"kind", "args"} and cur["args"]["rollouts"] == base["args"]["rollouts"] == 8
-    assert train.name == f"train PPO {Path(bc.FAST_HEADLINE_CONFIG).stem} (baseline: {Path(bc.HEADLINE_CONFIG).stem})"
+    assert train.name == (f"train time to the headline policy, {Path(bc.FAST_HEADLINE_CONFIG).stem} "
+                          f"(baseline: {Path(bc.HEADLINE_CONFIG).stem})")
+    assert bc.tree_spec(info.spec, "current") == bc.tree_spec(info.spec, "baseline")
+    assert info.spec["kind"] == "train" and info.spec["args"]["config"] == bc.HEADLINE_CONFIG
     fast, head = load(str(REPO / bc.FAST_HEADLINE_CONFIG)), load(str(REPO / bc.HEADLINE_CONFIG))
     assert (fast.env_kwargs, fast.frame_stack, fast.net_arch) == (head.env_kwargs, head.frame_stack, head.net_arch)
-    one = bc.targets(train_config=bc.HEADLINE_CONFIG)[-1]
-    assert bc.tree_spec(one.spec, "current") == bc.tree_spec(one.spec, "baseline")
-    assert bc.tree_spec(one.spec, "current")["args"]["config"] == bc.HEADLINE_CONFIG
-    for t in bc.targets()[:-1]:
+    for one in bc.targets(train_config=bc.HEADLINE_CONFIG)[-2:]:
+        assert bc.tree_spec(one.spec, "current") == bc.tree_spec(one.spec, "baseline")
+        assert bc.tree_spec(one.spec, "current")["args"]["config"] == bc.HEADLINE_CONFIG
+    for t in bc.targets()[:-2]:
         assert bc.tree_spec(t.spec, "current") == bc.tree_spec(t.spec, "baseline") == t.spec
+
+
+def test_train_time_is_the_schedule_at_the_sustained_rate(monkeypatch):
+    from splitflyer_env import bench_worker
+    from train.config import load
+
+    monkeypatch.setattr(bench_worker, "train_rate", lambda config, *a, **k: 40e3)
+    monkeypatch.chdir(REPO)
+    cfg = load(bc.FAST_HEADLINE_CONFIG)
+    assert (cfg.total_timesteps, cfg.num_envs * cfg.ppo.n_steps) == (2_000_000, 4096)
+    # 489 whole updates of 4096 (the runs' 2,002,944 env-steps, train/reports/fast_headline.md)
+    assert bench_worker.train_time(bc.FAST_HEADLINE_CONFIG) == pytest.approx(2_002_944 / 40e3)
+    assert bench_worker.train_time(bc.HEADLINE_CONFIG) == pytest.approx(733 * 4096 / 40e3)  # 3 M -> 3,002,368
 
 
 def test_child_times_its_own_tree_and_refuses_another(tmp_path):
