@@ -150,11 +150,13 @@ def train_targets(quick: bool = False, train_config: str | None = None) -> list[
     fast, head = train_config or FAST_HEADLINE_CONFIG, train_config or HEADLINE_CONFIG
     rate = Target(f"train PPO {Path(head).stem}", "env-steps/s",
                   dict(kind="train", args=dict(config=head, rollouts=rollouts)), None, 40e3)
-    what = Path(fast).stem if fast == head else f"{Path(fast).stem} (baseline: {Path(head).stem})"
     spec = dict(kind="train_time", args=dict(config=fast, rollouts=rollouts))
+    name = "train time to the headline policy"  # (the recipes are printed before the table)
     if fast != head:
         spec["baseline_args"] = dict(config=head, rollouts=rollouts)
-    return [rate, Target(f"train time to the headline policy, {what}", "s", spec, 3.5, 60.0, lower_is_better=True)]
+    else:
+        name += f", {Path(fast).stem}"
+    return [rate, Target(name, "s", spec, 3.5, 60.0, lower_is_better=True)]
 
 
 def tree_spec(spec: dict, tree: str) -> dict:
@@ -430,7 +432,7 @@ def main(args) -> int:
     n_met, n_targets = sum(r.met for r in results), sum(r.target.is_target for r in results)
     info_lines = len(results) - n_targets
     print(f"{n_met} of {n_targets} targets met" + (f" (and {info_lines} line{'s' * (info_lines > 1)} for "
-                                                    f"information)" if info_lines else "") + "; load average (1 min) before {load0[0]:.2f}, after {load1[0]:.2f}, "
+                                                    f"information)" if info_lines else "") + f"; load average (1 min) before {load0[0]:.2f}, after {load1[0]:.2f}, "
           f"{info['cores']} cores; {time.perf_counter() - t_start:.0f} s")
     if args.json:
         doc = dict(baseline=base_rev, current=describe(REPO), machine=info, load_before=load0, load_after=load1,

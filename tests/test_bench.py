@@ -125,8 +125,8 @@ def test_training_targets_time_each_trees_headline_recipe():
     assert cur["args"]["config"] == bc.FAST_HEADLINE_CONFIG and base["args"]["config"] == bc.HEADLINE_CONFIG
     assert cur["kind"] == base["kind"] == "train_time" and (train.ratio, train.absolute) == (3.5, 60.0)
     assert set(cur) == set(base) == {"kind", "args"} and cur["args"]["rollouts"] == base["args"]["rollouts"] == 8
-    assert train.name == (f"train time to the headline policy, {Path(bc.FAST_HEADLINE_CONFIG).stem} "
-                          f"(baseline: {Path(bc.HEADLINE_CONFIG).stem})")
+    assert train.name == "train time to the headline policy"
+    assert bc.targets(train_config="x/y.toml")[-1].name == "train time to the headline policy, y"
     assert bc.tree_spec(info.spec, "current") == bc.tree_spec(info.spec, "baseline")
     assert info.spec["kind"] == "train" and info.spec["args"]["config"] == bc.HEADLINE_CONFIG
     fast, head = load(str(REPO / bc.FAST_HEADLINE_CONFIG)), load(str(REPO / bc.HEADLINE_CONFIG))
