@@ -203,6 +203,22 @@ def test_fast_tanh_is_tanh_and_its_gradient():
     torch.testing.assert_close(xg.grad, 1.0 - torch.tanh(xg.detach()) ** 2)
 
 
+def test_fast_tanh_without_a_graph_is_the_functions_floats():
+    """Under no_grad (the rollout pass) FastTanh skips the autograd Function: the same floats; with
+    a graph it records the Function (tanh's backward), also on an input that needs no gradient."""
+    from train.activations import FastTanh, _SigmoidTanh
+
+    x = torch.randn(128, 64) * 3
+    want = _SigmoidTanh.apply(x.clone().requires_grad_()).detach()
+    with torch.no_grad():
+        got = FastTanh()(x.clone().requires_grad_())
+    assert torch.equal(got, want) and got.grad_fn is None
+    assert torch.equal(FastTanh()(x), want)
+    y = FastTanh()(x.clone().requires_grad_())
+    assert type(y.grad_fn).__name__ == "_SigmoidTanhBackward"
+    assert not torch.equal(FastTanh()(x + 1e-3), want)  # negative control
+
+
 def test_fast_tanh_and_fused_adam_recipe_trains_saves_and_loads(tmp_path):
     """A config with ``activation = "fast_tanh"`` and ``adam_fused = true`` builds a PPO model with
     FastTanh hidden layers and a fused Adam, learns, and loads back with the same activation and

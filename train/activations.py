@@ -29,4 +29,8 @@ class FastTanh(nn.Module):
     a model keeps the activation it was trained with.)"""
 
     def forward(self, x):
-        return _SigmoidTanh.apply(x)
+        if x.requires_grad and torch.is_grad_enabled():
+            return _SigmoidTanh.apply(x)
+        # no graph to record (PPO's rollout pass, predict): the Function's forward without its
+        # Python machinery (~10 us a call), the same ops and floats
+        return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
