@@ -188,7 +188,8 @@ def test_bench_quick_runs():
     from splitflyer_env.bench_compare import targets
 
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("target ")]
-    assert len(lines) == len(targets()) and "env Bicopter-v0 thrust_torque env-steps/s: " in lines[3], r.stdout
+    assert len(lines) == sum(t.is_target for t in targets()) and "env Bicopter-v0 thrust_torque env-steps/s: " in lines[3]
+    assert any(ln.startswith("train PPO ") and "(for information)" in ln for ln in r.stdout.splitlines()), r.stdout
     assert "error" not in r.stderr.lower(), r.stderr
     # negative control: an unknown flag is refused
     bad = _python(["-m", "splitflyer_env.bench", "--quik"], check=False)

@@ -90,17 +90,56 @@ def quad_mixer(params: QuadParams, thrust, torque) -> np.ndarray:
     thrust = np.asarray(thrust, dtype=float).reshape(-1)
     torque = np.asarray(torque, dtype=float).reshape(thrust.shape[0], 3)
     wrench = np.concatenate([thrust[:, None], torque], axis=1)
-    return wrench @ _mixer_inverse(params).T
+    return mix_wrench(wrench, mixer_inverse(params))
+
+
+def mix_wrench(wrench: np.ndarray, inverse: np.ndarray) -> np.ndarray:
+    """``wrench @ inverse.T`` (rows (T, M_x, M_y, M_z) -> motor thrusts) as elementwise products
+    summed left to right: the same floats on every CPU (a matmul runs BLAS kernels chosen per CPU)."""
+    out = wrench[:, 0:1] * inverse[:, 0]
+    for k in range(1, inverse.shape[1]):
+        out = out + wrench[:, k:k + 1] * inverse[:, k]
+    return out
 
 
 _MIXER_CACHE: dict[QuadParams, np.ndarray] = {}
 
 
-def _mixer_inverse(params: QuadParams) -> np.ndarray:
+def mixer_inverse(params: QuadParams) -> np.ndarray:
+    """The inverse of :func:`allocation_matrix` (read-only, cached per params), by Gauss-Jordan
+    elimination in plain floats (:func:`inverse_in_order`): the same floats on every CPU.
+    ``np.linalg.inv`` runs LAPACK on OpenBLAS kernels picked per CPU, and their roundings differ:
+    numpy's OpenBLAS gave this matrix's inverse 1 ulp apart with its Haswell and SkylakeX kernels,
+    which moved the paper quadcopter flight by ~1e-14 m (tests/test_estimator.py)."""
     inv = _MIXER_CACHE.get(params)
     if inv is None:
-        inv = _MIXER_CACHE[params] = np.linalg.inv(allocation_matrix(params))
+        inv = inverse_in_order(allocation_matrix(params))
+        inv.setflags(write=False)
+        _MIXER_CACHE[params] = inv
     return inv
+
+
+def inverse_in_order(a: np.ndarray) -> np.ndarray:
+    """The inverse of a small square matrix by Gauss-Jordan elimination with partial pivoting
+    (the first largest pivot), in Python floats (IEEE double, no fused multiply-add): one
+    operation order, so one result, whatever the CPU. ``ValueError`` if ``a`` is singular."""
+    a = np.asarray(a, dtype=float)
+    n = a.shape[0]
+    if a.shape != (n, n) or not np.isfinite(a).all():
+        raise ValueError(f"inverse_in_order needs a finite square matrix, got shape {a.shape}")
+    m = [[float(v) for v in a[i]] + [1.0 if j == i else 0.0 for j in range(n)] for i in range(n)]
+    for c in range(n):
+        p = max(range(c, n), key=lambda r: abs(m[r][c]))
+        if m[p][c] == 0.0:
+            raise ValueError(f"inverse_in_order: the matrix is singular (no pivot in column {c})")
+        m[c], m[p] = m[p], m[c]
+        piv = m[c][c]
+        m[c] = [v / piv for v in m[c]]
+        for r in range(n):
+            f = m[r][c]
+            if r != c and f != 0.0:
+                m[r] = [v - f * w for v, w in zip(m[r], m[c])]
+    return np.array([row[n:] for row in m])
 
 
 def board_attitudes(meas: Measurement, attitude_source: str, n_boards: int) -> np.ndarray | None:
@@ -310,6 +349,8 @@ __all__ = [
     "QuadController",
     "DecentralizedQuadController",
     "quad_mixer",
+    "mixer_inverse",
+    "mix_wrench",
     "allocation_matrix",
     "MODULE_MOTORS",
     "board_attitudes",

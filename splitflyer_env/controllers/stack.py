@@ -29,7 +29,7 @@ from . import firmware as FW
 from ._checks import world_index
 from .bicopter import BicopterController, BicopterGains
 from .mode import BICOPTER, QUAD, ModeDetector
-from .quad import MODULE_MOTORS, QuadController, QuadGains, _mixer_inverse, board_attitudes, board_estimates
+from .quad import MODULE_MOTORS, QuadController, QuadGains, board_attitudes, board_estimates, mixer_inverse
 
 # no board attitude estimates for two boards (the mocap rotation restarts them): empty, shared by every call
 _NO_ATT_2 = np.zeros((0, 2, 3, 3))
@@ -113,7 +113,7 @@ class ModuleFlightSoftware:
                                       window_ticks=detector.window_ticks)
         self.idle_thrust = idle_thrust_ratio * module.weight
         self._thrust_scale = module.mass / quad_params.mass  # the module's share of the quad law's thrust
-        mixer_rows = _mixer_inverse(quad_params)[MODULE_MOTORS[self.slot]]
+        mixer_rows = mixer_inverse(quad_params)[MODULE_MOTORS[self.slot]]
         self._c = FW.pack_constants(forced=self.forced, idle_thrust=self.idle_thrust, module=module, bicopter=bicopter,
                                     quad=quad, detector=detector, thrust_scale=self._thrust_scale,
                                     mixer_rows=mixer_rows, rot=self.rot)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..controllers.quad import mix_wrench
 from ..controllers.stack import ModuleFlightSoftware
 from ..rig import Measurement
 from ..sensors import xi_from_rotation
@@ -130,7 +131,7 @@ class BaselinePolicy:
             T, M = sw.quad_thrust_torque(gyro)
             u = np.concatenate([T[:, None], M], axis=1)
             if self.action_type == "motor":
-                f = u @ core.mixer.T
+                f = mix_wrench(u, core.mixer)
                 a = (f - core.a_offset) / core.a_scale
             else:
                 a = (u - core.a_offset) / core.a_scale

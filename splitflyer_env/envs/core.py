@@ -206,9 +206,9 @@ class FlightTaskCore:
             # thrust_torque scales: collective thrust (a + 1) m g; |tau_xy| <= l fmax / 2; |tau_z| <= c fmax
             tt_scale = np.array([p.weight, 0.5 * p.arm_length * fmax, 0.5 * p.arm_length * fmax, p.torque_coeff * fmax])
             tt_offset = np.array([p.weight, 0.0, 0.0, 0.0])
-            from ..controllers.quad import allocation_matrix
+            from ..controllers.quad import mixer_inverse
 
-            self.mixer = np.linalg.inv(allocation_matrix(p))
+            self.mixer = mixer_inverse(p)
         else:
             # thrust_torque scales: collective thrust (a + 1) m g; |tau_x|, |tau_y| <= l fmax / 4
             tt_scale = np.array([p.weight, 0.25 * p.arm_length * fmax, 0.25 * p.arm_length * fmax])

@@ -24,7 +24,7 @@ from .._snapshot import capture, restore
 from ..controllers import firmware as FW
 from ..controllers.bicopter import BicopterGains
 from ..controllers.mode import BICOPTER
-from ..controllers.quad import QuadGains, allocation_matrix
+from ..controllers.quad import QuadGains, mixer_inverse
 from ..controllers.stack import ModuleFlightSoftware, _default_map
 from ..dynamics import PARALLEL_MIN_WORLDS
 from ..limits import check_integrable
@@ -391,7 +391,7 @@ class MultiAgentTaskCore:
         # docked |tau_xy| <= l fmax / 2 (quad frame)
         self.tau_scale_split = 0.25 * p.cw.arm_length * fmax
         self.tau_scale_docked = 0.5 * p.arm_length * fmax
-        self.mixer = np.linalg.inv(allocation_matrix(p))  # (T, Mx, My, Mz) -> 4 motors
+        self.mixer = mixer_inverse(p)  # (T, Mx, My, Mz) -> 4 motors
         # ---------------------------------------------------------------- baseline (residual)
         bic_gains, quad_gains = cfg.baseline_gains
         # no wrong-module check (as the single-agent residual baseline): a module spun backwards (a reset

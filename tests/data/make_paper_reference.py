@@ -6,7 +6,10 @@ reproduces it bit for bit. The ``sim_kwargs`` of the open-loop runs (added later
 let the tests switch effects on for negative controls. The ``quad_flight_*`` entries were
 regenerated when the quadcopter baseline was compiled (controllers/firmware.py): a controller
 rounding change, not physics (at most 1e-14 m in position, 3e-14 rad in xi from the a4c7e41
-values); every other entry is still the a4c7e41 one, bit for bit. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
+values); every other entry is still the a4c7e41 one, bit for bit. They were regenerated once more when
+the quadcopter's mixer inverse stopped depending on the CPU (controllers.quad.mixer_inverse: Gauss-Jordan
+in plain floats instead of np.linalg.inv, whose OpenBLAS kernels gave 1 ulp apart on Haswell- and
+SkylakeX-kernel machines): at most 9e-15 m in position, 3.5e-14 rad in xi. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
 """
 
 from __future__ import annotations
