@@ -182,23 +182,33 @@ def _lean_forward(self, obs, deterministic: bool = False):
 
     latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
     values = self.value_net(latent_vf)
-    mean = self.action_net(latent_pi)
-    std = torch.ones_like(mean) * self.log_std.exp()  # DiagGaussianDistribution.proba_distribution
+    mean, std = _gaussian(self, latent_pi)
     actions = mean if deterministic else torch.normal(mean, std)  # Normal.sample
-    log_prob = (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)  # Normal.log_prob
-    return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+    return actions.reshape((-1, *self.action_space.shape)), values, _log_prob(actions, mean, std)
 
 
 def _lean_evaluate_actions(self, obs, actions):
     import torch
 
     latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
-    mean = self.action_net(latent_pi)
-    std = torch.ones_like(mean) * self.log_std.exp()  # DiagGaussianDistribution.proba_distribution
-    log_prob = (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)  # Normal.log_prob
+    mean, std = _gaussian(self, latent_pi)
+    log_prob = _log_prob(actions, mean, std)
     values = self.value_net(latent_vf)
     entropy = (_HALF_LOG_2PI_E + torch.log(std)).sum(dim=1)  # Normal.entropy
     return values, log_prob, entropy
+
+
+def _gaussian(self, latent_pi):
+    """DiagGaussianDistribution.proba_distribution's mean and spread."""
+    import torch
+
+    mean = self.action_net(latent_pi)
+    return mean, torch.ones_like(mean) * self.log_std.exp()
+
+
+def _log_prob(actions, mean, std):
+    """Normal.log_prob summed over the action dims (sum_independent_dims)."""
+    return (-((actions - mean) ** 2) / (2 * std ** 2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)
 
 
 def lean_rollout_buffer(model) -> bool:
