@@ -28,6 +28,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from . import libm
 from .dynamics import STATE_DIM
 from .params import QuadParams
 from .sim import quat_to_rot, rot_to_quat
@@ -107,7 +108,7 @@ def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams
     d = a[:, 0:3] - b[:, 0:3]
     out = {
         "vertical": np.abs(d[:, 2] - dz_docked) <= latch.vertical_tolerance,
-        "horizontal": np.hypot(d[:, 0], d[:, 1]) <= latch.horizontal_tolerance,
+        "horizontal": libm.hypot(d[:, 0], d[:, 1]) <= latch.horizontal_tolerance,
         "speed": np.linalg.norm(a[:, 3:6] - b[:, 3:6], axis=1) <= latch.relative_speed,
         "tilt": (Ra[:, 2, 2] >= math.cos(latch.max_tilt)) & (Rb[:, 2, 2] >= math.cos(latch.max_tilt)),
     }
@@ -115,7 +116,7 @@ def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams
     # the docked rotation rot_ccw (the keyed detent)
     Rd = _docked_frame(Ra, params)
     rel = np.einsum("nji,njk->nik", Rd, Rb) @ params.module_rotations[1].T  # identity when aligned
-    yaw = np.arctan2(rel[:, 1, 0], rel[:, 0, 0])
+    yaw = libm.arctan2(rel[:, 1, 0], rel[:, 0, 0])
     out["yaw"] = np.abs(yaw) <= latch.yaw_tolerance
     out["ready"] = np.logical_and.reduce([out[c] for c in LATCH_CONDITIONS])
     return out

@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from . import libm
 from ._jit import jit
 from .dynamics import STATE_DIM, WP_MASS, WP_ROTORS, _rot
 from .params import AIR_DENSITY, WAKE_SPREAD_RATE
@@ -64,7 +65,7 @@ def wake_speed(thrust, depth, radial, prop_radius: float, rho: float = AIR_DENSI
     r = np.asarray(radial, dtype=float)
     T = np.maximum(np.asarray(thrust, dtype=float), 0.0)
     sig = wake_sigma(np.maximum(d, 0.0), prop_radius)
-    w = np.sqrt(T / (rho * math.pi * sig ** 2)) * np.exp(-0.5 * (r / sig) ** 2)
+    w = np.sqrt(T / (rho * math.pi * sig ** 2)) * libm.exp(-0.5 * (r / sig) ** 2)
     return np.where(d > 0.0, w, 0.0)
 
 

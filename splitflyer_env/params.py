@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import libm
+
 GRAVITY = 9.81  # m/s^2, standard gravity (rounded as in the Crazyflie firmware)
 
 # Target relaxed-hover spin used to identify drag_h: paper, Fig. quadexpBidata2 ("Omega_z ~ 35 rad/s").
@@ -218,7 +220,7 @@ class BicopterParams:
         """(4, 3) body-frame contact points."""
         a = np.deg2rad([45.0, 135.0, 225.0, 315.0])
         r = self.foot_radius
-        return np.stack([r * np.cos(a), r * np.sin(a), np.full(4, -self.foot_depth)], axis=1)
+        return np.stack([r * libm.cos(a), r * libm.sin(a), np.full(4, -self.foot_depth)], axis=1)
 
     @property
     def hover_thrust_per_motor(self) -> float:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import dynamics, onboard
+from . import dynamics, libm, onboard
 from . import sensors as sensor_models
 from .params import BicopterParams, QuadParams, RateConfig
 from .sensors import SensorParams, yaw_from_rotation
@@ -318,14 +318,14 @@ class FlightRig:
             sensor_models.reset_boards(rows, self.sim.state, self._sp, streams, np.empty((k, self.n_imu, 3)),
                                        self._bias, self._gyro, self._fresh, self._vel, rot)
             psi = yaw_from_rotation(rot)[:, None] + self.board_yaw[None, :]  # board yaw 0 adds exactly nothing
-            self._psi[idx] = np.where(self.board_yaw == 0.0, psi, np.angle(np.exp(1j * psi))) if self._board_yawed \
+            self._psi[idx] = np.where(self.board_yaw == 0.0, psi, libm.wrap_angle(psi)) if self._board_yawed \
                 else psi
             return
         std = self._sp[idx, sensor_models.SP_BIAS_STD]
         self._bias[idx] = std[:, None, None] * self.rng.standard_normal((len(idx), self.n_imu, 3))
         yaw = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))
         psi = yaw[:, None] + self.board_yaw[None, :]  # board yaw 0 adds exactly nothing
-        self._psi[idx] = np.where(self.board_yaw == 0.0, psi, np.angle(np.exp(1j * psi)))
+        self._psi[idx] = np.where(self.board_yaw == 0.0, psi, libm.wrap_angle(psi))
         self._fresh[idx] = 1
         self._vel[idx] = 0.0
         # the boards' first gyro sample (before any on-board tick): true rates + bias, clipped

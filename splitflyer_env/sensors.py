@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import libm
 from .dynamics import _jit, _rot
 from .task._rng import fill_row
 
@@ -472,7 +473,7 @@ def attitude_yaw_fusion(worlds, sp, heads, rot_buf, yaw_hist, q_est, fresh):
 
 def yaw_from_rotation(rotation: np.ndarray) -> np.ndarray:
     """psi = angle from x_w to the body x axis projected on the horizontal plane."""
-    return np.arctan2(rotation[..., 1, 0], rotation[..., 0, 0])
+    return libm.arctan2(rotation[..., 1, 0], rotation[..., 0, 0])
 
 
 def xi_from_rotation(rotation: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from . import dynamics
+from . import dynamics, libm
 from ._snapshot import KeepsArrayViews
 from .dynamics import STATE_DIM
 from .limits import check_integrable, check_integrable_terms
@@ -53,9 +53,9 @@ def _as_batch(name: str, value, shape: tuple[int, ...], num_worlds: int) -> np.n
 def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
     """(w, x, y, z) from ZYX Euler angles (yaw about z_w, then pitch, then roll), batched."""
     roll, pitch, yaw = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (roll, pitch, yaw)))
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    sr, cr = libm.sincos(roll / 2)
+    sp, cp = libm.sincos(pitch / 2)
+    sy, cy = libm.sincos(yaw / 2)
     return np.stack(
         [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy],
         axis=-1,
@@ -99,7 +99,7 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
 def yaw_of(q: np.ndarray) -> np.ndarray:
     """Yaw psi: the angle from x_w to the body x axis projected on the horizontal plane (paper)."""
     R = quat_to_rot(q)
-    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return libm.arctan2(R[..., 1, 0], R[..., 0, 0])
 
 
 def pack_params(params: VehicleParams) -> np.ndarray:
@@ -381,7 +381,7 @@ class Simulator(KeepsArrayViews):
         if np.any(plat):
             pidx = idx[plat]
             psi = yaw_of(self.state[pidx, 6:10])
-            self.state[pidx, 6:10] = np.stack([np.cos(psi / 2), 0 * psi, 0 * psi, np.sin(psi / 2)], 1)
+            self.state[pidx, 6:10] = np.stack([libm.cos(psi / 2), 0 * psi, 0 * psi, libm.sin(psi / 2)], 1)
             self.state[pidx, 3:6] = 0.0
             self.state[pidx, 10:12] = 0.0
         self._diag[idx] = 0.0

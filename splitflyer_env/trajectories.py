@@ -39,6 +39,7 @@ import math
 
 import numpy as np
 
+from . import libm
 from ._jit import jit
 
 ARENA_HALF_EXTENT = np.array([1.5, 1.5])  # m, x/y half-widths of the 3 x 3 m arena
@@ -114,7 +115,7 @@ class _Circle(_Shape):
         self.r = float(radius)
 
     def __call__(self, th):
-        c, s = np.cos(th), np.sin(th)
+        s, c = libm.sincos(th)
         r = self.r
         return np.stack([r * c, r * s], -1), np.stack([-r * s, r * c], -1), np.stack([-r * c, -r * s], -1)
 
@@ -124,7 +125,7 @@ class _Ellipse(_Shape):
         self.ax, self.ay = float(ax), float(ay)
 
     def __call__(self, th):
-        c, s = np.cos(th), np.sin(th)
+        s, c = libm.sincos(th)
         a, b = self.ax, self.ay
         return np.stack([a * c, b * s], -1), np.stack([-a * s, b * c], -1), np.stack([-a * c, -b * s], -1)
 
@@ -137,8 +138,8 @@ class _Figure8(_Shape):
 
     def __call__(self, th):
         a, b = self.ax, self.ay
-        s, c = np.sin(th), np.cos(th)
-        s2, c2 = np.sin(2 * th), np.cos(2 * th)
+        s, c = libm.sincos(th)
+        s2, c2 = libm.sincos(2 * th)
         return (
             np.stack([a * s, 0.5 * b * s2], -1),
             np.stack([a * c, b * c2], -1),
@@ -412,7 +413,7 @@ class RandomTrajectory(Trajectory):
         if t.shape != (self.num_worlds,):
             raise ValueError(f"t must have shape ({self.num_worlds},) for this random trajectory, got {t.shape}")
         arg = self.omega * t[:, None, None] + self.phase
-        s, c = np.sin(arg), np.cos(arg)
+        s, c = libm.sincos(arg)
         p = self.center + (self.amp * s).sum(-1)
         v = (self.amp * self.omega * c).sum(-1)
         a = -(self.amp * self.omega**2 * s).sum(-1)

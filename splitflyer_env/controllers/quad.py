@@ -31,6 +31,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .. import libm
 from ..params import QuadParams
 from ..rig import Measurement
 from ..sensors import ATTITUDE_SOURCES
@@ -181,7 +182,7 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     K = np.zeros((w.shape[0], 3, 3))
     K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
     K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
+    s, c = (v[:, None, None] for v in libm.sincos(th))
     return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
@@ -271,7 +272,8 @@ class QuadController:
         F[:, :2] *= np.minimum(1.0, h_max / np.maximum(h, 1e-12))[:, None]
         self.force_d[idx] = F
         z_d = F / np.linalg.norm(F, axis=1, keepdims=True)
-        x_c = np.stack([np.cos(yaw_d), np.sin(yaw_d), np.zeros(n)], axis=1)
+        s_yaw, c_yaw = libm.sincos(yaw_d)
+        x_c = np.stack([c_yaw, s_yaw, np.zeros(n)], axis=1)
         y_d = np.cross(z_d, x_c)
         y_d /= np.linalg.norm(y_d, axis=1, keepdims=True)
         x_d = np.cross(y_d, z_d)

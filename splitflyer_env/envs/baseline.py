@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import libm
 from ..controllers.quad import mix_wrench
 from ..controllers.stack import ModuleFlightSoftware
 from ..rig import Measurement
@@ -96,11 +97,12 @@ class BaselinePolicy:
         j = 6 + 3 * n_la
         z_b = o[:, j:j + 3]
         gyro = o[:, j + 3:j + 6]
-        psi = np.arctan2(o[:, j + 6], o[:, j + 7])
+        psi = libm.arctan2(o[:, j + 6], o[:, j + 7])
         if self.is_quad:  # the observed yaw is board 0's (its module's x axis): the body's is board_yaw[0] less
             psi = psi - self.core.rig.board_yaw[0]
         # body frame from z_b and the yaw (its x axis's heading): x = normalised projection of the heading
-        h = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+        s_psi, c_psi = libm.sincos(psi)
+        h = np.stack([c_psi, s_psi, np.zeros_like(psi)], axis=1)
         y_b = np.cross(z_b, h)
         y_b /= np.maximum(np.linalg.norm(y_b, axis=1, keepdims=True), 1e-9)
         x_b = np.cross(y_b, z_b)

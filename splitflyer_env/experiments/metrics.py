@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import libm
+
 
 def _mask(mask, n: int) -> np.ndarray:
     if mask is None:
@@ -67,7 +69,7 @@ def dominant_frequency(signal, dt: float, mask=None, f_min: float = 0.05, f_max:
             x = x[:, None]
         xs.append(x[_mask(m, x.shape[0])])
     n = max(x.shape[0] for x in xs)
-    nfft = int(2 ** np.ceil(np.log2(max(n, 2) * 4)))  # zero-pad for a finer grid
+    nfft = 1 << (max(n, 2) * 4 - 1).bit_length()  # zero-pad for a finer grid: the power of 2 >= 4 n
     power = 0.0
     for x in xs:
         freqs, p = _power_spectrum(x, dt, nfft)
@@ -77,7 +79,7 @@ def dominant_frequency(signal, dt: float, mask=None, f_min: float = 0.05, f_max:
         raise ValueError(f"no frequency bin in [{f_min}, {f_max}] Hz for {n} samples at dt={dt}")
     k = band[np.argmax(power[band])]
     if 0 < k < len(power) - 1:
-        a, b, c = np.log(power[k - 1 : k + 2] + 1e-300)
+        a, b, c = libm.log(power[k - 1 : k + 2] + 1e-300)
         denom = a - 2 * b + c
         shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
         return float(freqs[k] + np.clip(shift, -0.5, 0.5) * (freqs[1] - freqs[0]))

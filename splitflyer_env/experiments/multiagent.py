@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from .. import splitflyer_v0
+from .. import libm, splitflyer_v0
 from ..multiagent.tasks import FAILURES, tally_failures
 from ..multiagent.vector import SplitFlyerMultiAgentVectorEnv
 from ..params import PhysicsModel
@@ -131,7 +131,7 @@ def redock_figure(log: dict, path: str) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
     for k, (name, c) in enumerate((("Bicopter-CW", "tab:red"), ("Bicopter-CCW", "tab:blue"))):
         ax[0].plot(t, p[:, k, 2], c, label=name)
-    ax[1].plot(t, np.hypot(p[:, 0, 0] - p[:, 1, 0], p[:, 0, 1] - p[:, 1, 1]), "k")
+    ax[1].plot(t, libm.hypot(p[:, 0, 0] - p[:, 1, 0], p[:, 0, 1] - p[:, 1, 1]), "k")
     for a in ax:
         for name, tt, ls in (("split", log["t_split"], "--"), ("docked", log["t_dock"], ":")):
             if tt is not None and np.isfinite(tt):

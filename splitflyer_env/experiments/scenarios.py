@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import libm
 from ..controllers.bicopter import BicopterGains
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import QuadGains
@@ -174,7 +175,7 @@ def _run(name, rig: FlightRig, stack: FlightStack, traj: Trajectory, t_start, t_
         if tilt_err is not None:
             z_true = quat_to_rot(rig.sim.quaternion)[:, :, 2]
             z_est = quat_to_rot(rig.attitude_estimate)[..., 2]
-            tilt_err.append(np.arccos(np.clip(np.einsum("ni,nki->nk", z_true, z_est), -1.0, 1.0)))
+            tilt_err.append(libm.arccos(np.clip(np.einsum("ni,nki->nk", z_true, z_est), -1.0, 1.0)))
         stack.step(rig, p_d, v_d, a_d, yaw_d, armed)
         buf["xi_d"].append(bi.xi_d.copy())
         buf["xi_filtered"].append(bi.xi_filtered.copy())
@@ -271,7 +272,8 @@ def hand_throw(spin_dir: int = 1, seed: int = 0, num_worlds: int = 1, duration: 
     params = params if params is not None else BicopterParams(spin_dir=spin_dir)
     rng_s, rng_d = _sensor_rng(seed)
     axis_angle = rng_d.uniform(0, 2 * np.pi, num_worlds)
-    q = quat_from_euler(tilt * np.cos(axis_angle), tilt * np.sin(axis_angle), rng_d.uniform(-np.pi, np.pi, num_worlds))
+    s_axis, c_axis = libm.sincos(axis_angle)
+    q = quat_from_euler(tilt * c_axis, tilt * s_axis, rng_d.uniform(-np.pi, np.pi, num_worlds))
     rig = FlightRig(params, num_worlds, sensors=sensors, rng=rng_s, **_sim_options(physics))
     rig.reset(position=position, velocity=velocity, quaternion=q, body_rates=(0.0, 0.0, spin_dir * spin),
               thrusts=(0.5 * 0.3 * params.weight,) * 2)

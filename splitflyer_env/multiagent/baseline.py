@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 
+from .. import libm
 from ..controllers.mode import BICOPTER
 from ..controllers.quad import quad_mixer
 from ..controllers.stack import ModuleFlightSoftware
@@ -98,7 +99,7 @@ class BaselinePolicy:
         R = np.stack([x_b, y_b, z_b], axis=1)[None]
         gyro = o[L["gyro"]][None]
         s_psi, c_psi = o[L["yaw"]]
-        psi = np.arctan2(s_psi, c_psi)
+        psi = libm.arctan2(s_psi, c_psi)
         e_p, e_v = o[L["position_error"]][None], o[L["velocity_error"]][None]
         a_d = o[L["reference_acceleration"]][None]
         ref_z = o[L["reference_position"]][2]
@@ -107,7 +108,7 @@ class BaselinePolicy:
         self.armed[agent] = arming(self.armed[agent], np.array([ref_z]), np.array([ref_z + e_p[0, 2]]),
                                    np.array([self.rest[int(split)]]))
         # the errors are what the laws use: p - p_d = e_p with p_d = 0; the yaw set point follows the yaw
-        yaw = float(np.arctan2(R[0, 1, 0], R[0, 0, 0]) - np.arctan2(sw.rot[1, 0], sw.rot[0, 0]))
+        yaw = float(libm.arctan2(R[0, 1, 0], R[0, 0, 0]) - libm.arctan2(sw.rot[1, 0], sw.rot[0, 0]))
         sw.ground_tick(view, gyro[:, 2], zero, zero, a_d, yaw_d=yaw, armed=self.armed[agent])
         return self._action(sw, split, gyro, psi, R[0])
 
@@ -132,7 +133,7 @@ class BaselinePolicy:
                 T = Tq * sw.thrust_scale
                 m_x = float(M @ sw.rot[:, 0])  # the module-x component of the quad-frame torque
                 x_h = R[0:2, 0]  # horizontal direction of the module's x axis
-                tau = 0.5 * m_x * x_h / max(float(np.hypot(*x_h)) ** 2, 1e-6)
+                tau = 0.5 * m_x * x_h / max(float(libm.hypot(*x_h)) ** 2, 1e-6)
             else:
                 T, tau = Tq, M[0:2]
         if core.cfg.action_type == "motor":

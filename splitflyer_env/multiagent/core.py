@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import libm
 from .._args import Arg, table
 from .._jit import entry_point
 from .._snapshot import capture, restore
@@ -870,8 +871,9 @@ class MultiAgentTaskCore:
         start = np.stack([self.module_traj[k].takeoff_position() for k in range(N_MODULES)])  # (2, 3)
         pos = (start[None] + self.robot_offset[robots, None, :]).reshape(-1, 3)
         Rm = wl.modules.sim.rotation[rows]
-        yaw = np.arctan2(Rm[:, 1, 0], Rm[:, 0, 0])
-        q = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+        yaw = libm.arctan2(Rm[:, 1, 0], Rm[:, 0, 0])
+        s_half, c_half = libm.sincos(yaw / 2)
+        q = np.stack([c_half, 0 * yaw, 0 * yaw, s_half], axis=1)
         target = np.tile([PLATFORM_SPIN * m.spin_dir for m in self.modules], robots.size)
         with self.module_noise.resetting(rows):
             wl.place_modules(robots, position=pos, quaternion=q, on_platform=True, platform_target=target)
@@ -917,7 +919,7 @@ class MultiAgentTaskCore:
         robots = np.flatnonzero(ready)
         wl.dock(robots)
         Rq = wl.quad.sim.rotation[robots]
-        self.dock_yaw[robots] = np.arctan2(Rq[:, 1, 0], Rq[:, 0, 0])
+        self.dock_yaw[robots] = libm.arctan2(Rq[:, 1, 0], Rq[:, 0, 0])
         for sw in self.software:
             sw.dock(robots)
         self.dock_done_t[robots] = self.time[robots]

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from .. import libm
 from .._args import Arg, table
 from ..limits import MAX_START_ANGLE, MAX_START_SPEED, MAX_START_YAW_RATE
 from .config import MAX_ARENA, STARTS, UnknownArgumentError
@@ -70,7 +71,8 @@ def check_max_tilt(start: str, max_tilt: float, what: str) -> None:
 
 def _lowest_foot(pos: np.ndarray, roll: np.ndarray, pitch: np.ndarray, feet: np.ndarray) -> np.ndarray:
     """(k,) height of the lowest foot (yaw does not move the feet vertically: z row of Rz Ry Rx)."""
-    zrow = np.stack([-np.sin(pitch), np.cos(pitch) * np.sin(roll), np.cos(pitch) * np.cos(roll)], axis=1)
+    (s_p, c_p), (s_r, c_r) = libm.sincos(pitch), libm.sincos(roll)
+    zrow = np.stack([-s_p, c_p * s_r, c_p * c_r], axis=1)
     return pos[:, 2] + np.min(zrow @ feet.T, axis=1)
 
 

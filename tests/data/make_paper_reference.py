@@ -9,7 +9,10 @@ rounding change, not physics (at most 1e-14 m in position, 3e-14 rad in xi from 
 values); every other entry is still the a4c7e41 one, bit for bit. They were regenerated once more when
 the quadcopter's mixer inverse stopped depending on the CPU (controllers.quad.mixer_inverse: Gauss-Jordan
 in plain floats instead of np.linalg.inv, whose OpenBLAS kernels gave 1 ulp apart on Haswell- and
-SkylakeX-kernel machines): at most 9e-15 m in position, 3.5e-14 rad in xi. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
+SkylakeX-kernel machines): at most 9e-15 m in position, 3.5e-14 rad in xi. And once more when the
+simulator's Python-side sin / cos / arctan2 (the ellipse, the boards' yaw) moved to splitflyer_env.libm
+(the C library's floats on every CPU; numpy's AVX-512 loops round differently): the previous values had
+been made on an AVX-512 machine; these on one without, where numpy already gave libm's floats. Run: ``PYTHONPATH=$PWD python tests/data/make_paper_reference.py``.
 """
 
 from __future__ import annotations
