@@ -29,7 +29,7 @@ __all__ = ["sin", "cos", "sincos", "arctan2", "exp", "log", "arccos", "hypot", "
 
 @jit()
 def _unary(code, x, out):
-    # one loop per function, picked by `code`: one compiled kernel instead of five
+    # one loop per function, picked by `code`: one compiled kernel instead of six
     for i in range(x.size):
         v = x[i]
         if code == 0:
@@ -40,8 +40,10 @@ def _unary(code, x, out):
             out[i] = math.exp(v)
         elif code == 3:
             out[i] = math.acos(v)
-        else:
+        elif code == 4:
             out[i] = math.log(v)
+        else:  # wrap_angle
+            out[i] = math.atan2(math.sin(v), math.cos(v))
 
 
 @jit()
@@ -56,10 +58,8 @@ def _binary(code, y, x, out):
     for i in range(y.size):
         if code == 0:
             out[i] = math.atan2(y[i], x[i])
-        elif code == 1:
+        else:
             out[i] = math.hypot(y[i], x[i])
-        else:  # wrap_angle: atan2(sin a, cos a) (x unused)
-            out[i] = math.atan2(math.sin(y[i]), math.cos(y[i]))
 
 
 def _flat(x) -> np.ndarray:
@@ -112,7 +112,9 @@ def sincos(x):
 
 
 def _apply2(code: int, y, x):
-    a, b = (np.array(v, dtype=np.float64, order="C") for v in np.broadcast_arrays(y, x))  # contiguous copies
+    a, b = _flat(y), _flat(x)
+    if a.shape != b.shape:  # (broadcast_arrays costs more than the loop for a few elements: only when needed)
+        a, b = (np.array(v, order="C") for v in np.broadcast_arrays(a, b))
     out = np.empty_like(a)
     _binary(code, a.reshape(-1), b.reshape(-1), out.reshape(-1))
     return _result(out)
@@ -130,4 +132,4 @@ def hypot(x, y):
 
 def wrap_angle(a):
     """``a`` wrapped to (-pi, pi] as ``np.angle(np.exp(1j * a))`` gives it: atan2(sin a, cos a)."""
-    return _apply2(2, a, 0.0)
+    return _apply(5, a)
