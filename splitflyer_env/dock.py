@@ -91,7 +91,7 @@ def _states(name: str, x, n: int | None = None) -> np.ndarray:
 
 def _docked_frame(R_cw: np.ndarray, params: QuadParams) -> np.ndarray:
     """(N, 3, 3) the docked body's attitude from the CW module's: R_cw rot_cw^T."""
-    return R_cw @ params.module_rotations[0].T
+    return libm.matmul_in_order(R_cw, params.module_rotations[0].T)
 
 
 def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams | None = None) -> dict:
@@ -115,7 +115,7 @@ def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams
     # relative yaw: the CCW module's x axis seen in the docked frame the CW module defines, against
     # the docked rotation rot_ccw (the keyed detent)
     Rd = _docked_frame(Ra, params)
-    rel = np.einsum("nji,njk->nik", Rd, Rb) @ params.module_rotations[1].T  # identity when aligned
+    rel = libm.matmul_in_order(np.einsum("nji,njk->nik", Rd, Rb), params.module_rotations[1].T)  # I when aligned
     yaw = libm.arctan2(rel[:, 1, 0], rel[:, 0, 0])
     out["yaw"] = np.abs(yaw) <= latch.yaw_tolerance
     out["ready"] = np.logical_and.reduce([out[c] for c in LATCH_CONDITIONS])
@@ -157,17 +157,20 @@ def dock_module_states(cw_state, ccw_state, params: QuadParams) -> np.ndarray:
     v = (m[0] * a[:, 3:6] + m[1] * b[:, 3:6]) / M
     # angular momentum about the common CoM (world frame)
     L = np.zeros_like(p)
+    # products in a fixed order and the body inertia's inverse in plain floats, not BLAS / LAPACK
+    # (their kernels are picked per CPU and moved this state by ~1e-13 between kernels)
     for k, (s, R, mod) in enumerate(zip(mods, Rk, (params.cw, params.ccw))):
-        spin = np.einsum("nij,jk,nk->ni", R, mod.inertia_matrix, s[:, 10:13])
+        spin = libm.matmul_in_order(R, libm.matmul_in_order(mod.inertia_matrix, s[:, 10:13, None]))[:, :, 0]
         L += spin + m[k] * np.cross(s[:, 0:3] - p, s[:, 3:6] - v)
     Rd = _docked_frame(Rk[0], params)
-    I_world = Rd @ params.inertia_matrix @ np.transpose(Rd, (0, 2, 1))
-    omega_world = np.linalg.solve(I_world, L[:, :, None])[:, :, 0]
+    # body rates: Rd^T (Rd I Rd^T)^-1 L = I^-1 Rd^T L
+    L_body = libm.matmul_in_order(np.transpose(Rd, (0, 2, 1)), L[:, :, None])
+    omega_body = libm.matmul_in_order(libm.inverse_in_order(params.inertia_matrix), L_body)[:, :, 0]
     out = np.empty((a.shape[0], STATE_DIM + 4))
     out[:, 0:3] = p
     out[:, 3:6] = v
     out[:, 6:10] = rot_to_quat(Rd)
-    out[:, 10:13] = np.einsum("nji,nj->ni", Rd, omega_world)  # body rates in the docked frame
+    out[:, 10:13] = omega_body  # body rates in the docked frame
     out[:, STATE_DIM:STATE_DIM + 2] = a[:, STATE_DIM:]
     out[:, STATE_DIM + 2:] = b[:, STATE_DIM:]
     return out

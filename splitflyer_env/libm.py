@@ -12,7 +12,9 @@ seconds later, so the paper quadcopter flight came out differently on the two ki
 The simulator's Python-side transcendentals therefore go through these loops. Each one is a
 numba loop calling the C library's scalar function, as every numba kernel of the package does,
 so the floats are the same on every CPU. They are numpy's own floats on a machine without
-AVX-512. ``tests/test_libm.py`` checks them against :mod:`math` (the C library). It also scans the
+AVX-512. :func:`matmul_in_order` and :func:`inverse_in_order` do the same for small matrix products
+and inverses, which numpy hands to BLAS / LAPACK kernels picked per CPU (OpenBLAS's Haswell and
+Prescott kernels round them differently). ``tests/test_libm.py`` checks them against :mod:`math` (the C library). It also scans the
 simulator's modules for a numpy transcendental call left in.
 """
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from ._jit import jit
 
-__all__ = ["sin", "cos", "sincos", "arctan2", "exp", "log", "arccos", "hypot", "wrap_angle"]
+__all__ = ["sin", "cos", "sincos", "arctan2", "exp", "log", "arccos", "hypot", "wrap_angle", "matmul_in_order", "inverse_in_order"]
 
 
 @jit()
@@ -133,3 +135,40 @@ def hypot(x, y):
 def wrap_angle(a):
     """``a`` wrapped to (-pi, pi] as ``np.angle(np.exp(1j * a))`` gives it: atan2(sin a, cos a)."""
     return _apply(5, a)
+
+
+def matmul_in_order(a, b) -> np.ndarray:
+    """``a @ b`` over the last two axes (batched, broadcast) as elementwise products summed over
+    the inner index left to right: one operation order, so the same floats on every CPU (numpy's
+    ``@`` runs an OpenBLAS kernel chosen per CPU). For the small (3 x 3, 3 x 1) products of the
+    Python-side physics; a matrix-vector product is ``matmul_in_order(A, v[..., None])[..., 0]``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.ndim < 2 or b.ndim < 2 or a.shape[-1] != b.shape[-2]:
+        raise ValueError(f"matmul_in_order: shapes {a.shape} and {b.shape} do not chain")
+    out = a[..., :, 0:1] * b[..., 0:1, :]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j:j + 1] * b[..., j:j + 1, :]
+    return out
+
+
+def inverse_in_order(a: np.ndarray) -> np.ndarray:
+    """The inverse of a small square matrix by Gauss-Jordan elimination with partial pivoting
+    (the first largest pivot), in Python floats (IEEE double, no fused multiply-add): one
+    operation order, so one result, whatever the CPU. ``ValueError`` if ``a`` is singular."""
+    a = np.asarray(a, dtype=float)
+    n = a.shape[0]
+    if a.shape != (n, n) or not np.isfinite(a).all():
+        raise ValueError(f"inverse_in_order needs a finite square matrix, got shape {a.shape}")
+    m = [[float(v) for v in a[i]] + [1.0 if j == i else 0.0 for j in range(n)] for i in range(n)]
+    for c in range(n):
+        p = max(range(c, n), key=lambda r: abs(m[r][c]))
+        if m[p][c] == 0.0:
+            raise ValueError(f"inverse_in_order: the matrix is singular (no pivot in column {c})")
+        m[c], m[p] = m[p], m[c]
+        piv = m[c][c]
+        m[c] = [v / piv for v in m[c]]
+        for r in range(n):
+            f = m[r][c]
+            if r != c and f != 0.0:
+                m[r] = [v - f * w for v, w in zip(m[r], m[c])]
+    return np.array([row[n:] for row in m])

@@ -116,7 +116,8 @@ def pack_params(params: VehicleParams) -> np.ndarray:
     row[dynamics.WP_C : dynamics.WP_TAU + 1] = aero
     row[dynamics.WP_FMAX] = params.max_thrust
     row[dynamics.WP_I : dynamics.WP_I + 9] = inertia.reshape(-1)
-    row[dynamics.WP_IINV : dynamics.WP_IINV + 9] = np.linalg.inv(inertia).reshape(-1)
+    # inverse in plain floats (LAPACK's kernels are picked per CPU and round a non-diagonal inertia differently)
+    row[dynamics.WP_IINV : dynamics.WP_IINV + 9] = libm.inverse_in_order(inertia).reshape(-1)
     rotors = np.concatenate([params.rotor_positions, params.rotor_dirs[:, None]], axis=1)
     xb = dynamics.wp_extra(params.num_rotors)
     row[dynamics.WP_ROTORS : xb] = rotors.reshape(-1)
@@ -341,7 +342,7 @@ class Simulator(KeepsArrayViews):
         check_physical_inertia("set_inertia: inertia (principal moments = eigenvalues)", eig)
         idx = self._index(worlds)
         self.world_params[idx, dynamics.WP_I : dynamics.WP_I + 9] = inertia.reshape(-1)
-        self.world_params[idx, dynamics.WP_IINV : dynamics.WP_IINV + 9] = np.linalg.inv(inertia).reshape(-1)
+        self.world_params[idx, dynamics.WP_IINV : dynamics.WP_IINV + 9] = libm.inverse_in_order(inertia).reshape(-1)
 
     def reset(
         self,

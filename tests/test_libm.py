@@ -125,3 +125,56 @@ def test_no_numpy_transcendental_in_the_simulator():
             continue
         found += [f"{rel}:{line} np.{name}" for line, name in _dispatched_calls(path.read_text())]
     assert not found, "use splitflyer_env.libm (the same floats on every CPU): " + ", ".join(found)
+
+
+def test_matmul_in_order_is_the_product_summed_left_to_right():
+    rng = np.random.default_rng(3)
+    a, b = rng.integers(-50, 50, (6, 3, 3)).astype(float), rng.integers(-50, 50, (3, 2)).astype(float)
+    np.testing.assert_array_equal(libm.matmul_in_order(a, b), a @ b)  # exact in integers
+    x, y = rng.normal(size=(4, 3, 3)), rng.normal(size=(4, 3, 3))
+    np.testing.assert_allclose(libm.matmul_in_order(x, y), x @ y, rtol=1e-14, atol=1e-15)
+    # the order: (1e16 + 1) - 1e16 = 0 left to right (1e16 + 1 rounds to 1e16); other orders give 1
+    row, col = np.array([[1e16, 1.0, -1e16]]), np.ones((3, 1))
+    assert libm.matmul_in_order(row, col)[0, 0] == 0.0
+    with pytest.raises(ValueError, match="do not chain"):
+        libm.matmul_in_order(np.ones((2, 3)), np.ones((2, 3)))
+
+
+def test_inverse_in_order_lives_in_libm_and_the_mixer_uses_it():
+    from splitflyer_env.controllers import quad
+
+    assert quad.inverse_in_order is libm.inverse_in_order
+
+
+def test_redocked_state_is_the_same_under_every_openblas_kernel():
+    """dock_module_states (products in order, the inertia's inverse in plain floats) gives the same
+    bytes under forced OpenBLAS kernels; the LAPACK solve it replaced did not (negative control,
+    where this CPU runs a second kernel family)."""
+    import os
+    import subprocess
+    import sys
+
+    from test_mixer_inverse import REPO, _cpu_flags
+
+    code = ("import numpy as np; from splitflyer_env import QuadParams; from splitflyer_env import dock; "
+            "from splitflyer_env.sim import quat_from_euler, quat_to_rot; "
+            "rng = np.random.default_rng(0); n = 200; p = dock.redocked_params(QuadParams())\n"
+            "def st():\n"
+            "    s = np.zeros((n, 15)); s[:, 0:6] = rng.normal(0, 0.5, (n, 6)); s[:, 10:13] = rng.normal(0, 20, (n, 3))\n"
+            "    s[:, 6:10] = quat_from_euler(*rng.normal(0, 0.3, (3, n))); return s\n"
+            "a, b = st(), st(); out = dock.dock_module_states(a, b, p)\n"
+            "R = quat_to_rot(out[:, 6:10]); L = np.einsum('nij,nj->ni', R, out[:, 10:13] @ p.inertia_matrix.T)\n"
+            "old = np.linalg.solve(R @ p.inertia_matrix @ np.transpose(R, (0, 2, 1)), L[:, :, None])\n"
+            "print(out.tobytes().hex(), old.tobytes().hex())")
+    cores = ["Prescott", "Haswell"] if "avx2" in _cpu_flags() else ["Prescott"]
+    new, old = set(), set()
+    for core in cores:
+        env = {**os.environ, "OPENBLAS_CORETYPE": core, "PYTHONPATH": str(REPO)}
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+        assert r.returncode == 0, r.stderr
+        n_hex, o_hex = r.stdout.split()
+        new.add(n_hex)
+        old.add(o_hex)
+    assert len(new) == 1
+    if len(cores) > 1:
+        assert len(old) > 1  # the kernels do round differently here: the test above could fail

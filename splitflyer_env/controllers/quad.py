@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .. import libm
+from ..libm import inverse_in_order
 from ..params import QuadParams
 from ..rig import Measurement
 from ..sensors import ATTITUDE_SOURCES
@@ -118,29 +119,6 @@ def mixer_inverse(params: QuadParams) -> np.ndarray:
         inv.setflags(write=False)
         _MIXER_CACHE[params] = inv
     return inv
-
-
-def inverse_in_order(a: np.ndarray) -> np.ndarray:
-    """The inverse of a small square matrix by Gauss-Jordan elimination with partial pivoting
-    (the first largest pivot), in Python floats (IEEE double, no fused multiply-add): one
-    operation order, so one result, whatever the CPU. ``ValueError`` if ``a`` is singular."""
-    a = np.asarray(a, dtype=float)
-    n = a.shape[0]
-    if a.shape != (n, n) or not np.isfinite(a).all():
-        raise ValueError(f"inverse_in_order needs a finite square matrix, got shape {a.shape}")
-    m = [[float(v) for v in a[i]] + [1.0 if j == i else 0.0 for j in range(n)] for i in range(n)]
-    for c in range(n):
-        p = max(range(c, n), key=lambda r: abs(m[r][c]))
-        if m[p][c] == 0.0:
-            raise ValueError(f"inverse_in_order: the matrix is singular (no pivot in column {c})")
-        m[c], m[p] = m[p], m[c]
-        piv = m[c][c]
-        m[c] = [v / piv for v in m[c]]
-        for r in range(n):
-            f = m[r][c]
-            if r != c and f != 0.0:
-                m[r] = [v - f * w for v, w in zip(m[r], m[c])]
-    return np.array([row[n:] for row in m])
 
 
 def board_attitudes(meas: Measurement, attitude_source: str, n_boards: int) -> np.ndarray | None:
