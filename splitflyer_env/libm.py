@@ -11,11 +11,13 @@ seconds later, so the paper quadcopter flight came out differently on the two ki
 
 The simulator's Python-side transcendentals therefore go through these loops. Each one is a
 numba loop calling the C library's scalar function, as every numba kernel of the package does,
-so the floats are the same on every CPU. They are numpy's own floats on a machine without
-AVX-512. :func:`matmul_in_order` and :func:`inverse_in_order` do the same for small matrix products
-and inverses, which numpy hands to BLAS / LAPACK kernels picked per CPU (OpenBLAS's Haswell and
-Prescott kernels round them differently). ``tests/test_libm.py`` checks them against :mod:`math` (the C library). It also scans the
-simulator's modules for a numpy transcendental call left in.
+so the floats are the same on every CPU; on a machine without AVX-512 they are numpy's own.
+:func:`matmul_in_order` and :func:`inverse_in_order` do the same for small matrix products and
+inverses, which numpy hands to BLAS / LAPACK kernels picked per CPU (OpenBLAS's Haswell and
+Prescott kernels round them differently). ``tests/test_libm.py`` checks the helpers against
+:mod:`math` (the C library) and scans the package for a numpy transcendental call left in.
+(numba itself vectorises math calls with SVML only where Intel's ``icc_rt`` package is installed;
+this package does not install it, and with it every kernel here, not only these, would change.)
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ import numpy as np
 
 from ._jit import jit
 
-__all__ = ["sin", "cos", "sincos", "arctan2", "exp", "log", "arccos", "hypot", "wrap_angle", "matmul_in_order", "inverse_in_order"]
+__all__ = ["sin", "cos", "sincos", "arctan2", "exp", "log", "arccos", "hypot", "wrap_angle", "matmul_in_order",
+           "inverse_in_order"]
 
 
 @jit()
