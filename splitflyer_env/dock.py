@@ -31,6 +31,7 @@ import numpy as np
 from . import libm
 from .dynamics import STATE_DIM
 from .params import QuadParams
+from .sensors import yaw_from_rotation
 from .sim import quat_to_rot, rot_to_quat
 
 
@@ -116,7 +117,7 @@ def latch_conditions(cw_state, ccw_state, params: QuadParams, latch: LatchParams
     # the docked rotation rot_ccw (the keyed detent)
     Rd = _docked_frame(Ra, params)
     rel = libm.matmul_in_order(np.einsum("nji,njk->nik", Rd, Rb), params.module_rotations[1].T)  # I when aligned
-    yaw = libm.arctan2(rel[:, 1, 0], rel[:, 0, 0])
+    yaw = yaw_from_rotation(rel)
     out["yaw"] = np.abs(yaw) <= latch.yaw_tolerance
     out["ready"] = np.logical_and.reduce([out[c] for c in LATCH_CONDITIONS])
     return out

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import ast
 import ctypes
-import ctypes.util
 import math
 import pathlib
 
@@ -34,10 +33,7 @@ DRAWING = {"envs/render.py", "multiagent/render.py"}
 
 def _c_hypot():
     """The C library's hypot (math.hypot is CPython's own, not the C library's, since 3.8)."""
-    name = ctypes.util.find_library("m")
-    if name is None:
-        pytest.skip("no C math library to load")
-    fn = ctypes.CDLL(name).hypot
+    fn = ctypes.CDLL(None).hypot  # the process's own symbols: Python links the C math library
     fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
     return fn
 
@@ -138,12 +134,6 @@ def test_matmul_in_order_is_the_product_summed_left_to_right():
     assert libm.matmul_in_order(row, col)[0, 0] == 0.0
     with pytest.raises(ValueError, match="do not chain"):
         libm.matmul_in_order(np.ones((2, 3)), np.ones((2, 3)))
-
-
-def test_inverse_in_order_lives_in_libm_and_the_mixer_uses_it():
-    from splitflyer_env.controllers import quad
-
-    assert quad.inverse_in_order is libm.inverse_in_order
 
 
 def test_redocked_state_is_the_same_under_every_openblas_kernel():

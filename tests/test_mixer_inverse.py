@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from splitflyer_env import QuadParams
-from splitflyer_env.controllers.quad import allocation_matrix, inverse_in_order, mix_wrench, mixer_inverse, quad_mixer
+from splitflyer_env.controllers.quad import allocation_matrix, mix_wrench, mixer_inverse, quad_mixer
+from splitflyer_env.libm import inverse_in_order
 
 REPO = Path(__file__).resolve().parents[1]
 # mixer_inverse(QuadParams()), computed once (Gauss-Jordan in plain floats: the same on every CPU)

@@ -6,12 +6,16 @@ import torch
 from torch import nn
 
 
+def _sigmoid_tanh(x):
+    return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+
+
 class _SigmoidTanh(torch.autograd.Function):
     """tanh(x) as 2 sigmoid(2x) - 1, with tanh's own backward (1 - y^2) on the saved output."""
 
     @staticmethod
     def forward(ctx, x):
-        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        y = _sigmoid_tanh(x)
         ctx.save_for_backward(y)
         return y
 
@@ -33,4 +37,4 @@ class FastTanh(nn.Module):
             return _SigmoidTanh.apply(x)
         # no graph to record (PPO's rollout pass, predict): the Function's forward without its
         # Python machinery (~10 us a call), the same ops and floats
-        return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        return _sigmoid_tanh(x)

@@ -145,13 +145,18 @@ def make_model(cfg: TrainConfig, venv, tb_log: str | None = None):
                     ent_coef=s.ent_coef, policy_kwargs=policy_kwargs, **common)
     if cfg.residual_init:
         zero_last_layer(model, cfg.log_std_init)
-    lean_gaussian_passes(model.policy)
-    lean_rollout_buffer(model)
+    lean_training_passes(model)
     return model
 
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch.distributions.Normal.log_prob's constant
 _HALF_LOG_2PI_E = 0.5 + 0.5 * math.log(2 * math.pi)  # Normal.entropy's constant, summed as it sums it
+
+
+def lean_training_passes(model) -> None:
+    """:func:`lean_gaussian_passes` and :func:`lean_rollout_buffer` on a built or loaded model."""
+    lean_gaussian_passes(model.policy)
+    lean_rollout_buffer(model)
 
 
 def lean_gaussian_passes(policy) -> bool:
@@ -421,8 +426,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, resume: bool = False, argv: lis
     venv = wrap_normalize(cfg, make_env(cfg, seed=cfg.env_seed + done_steps), ckpt_vn)
     if ckpt is not None:
         model = load_model(ckpt, cfg.algo, env=venv)
-        lean_gaussian_passes(model.policy)
-        lean_rollout_buffer(model)
+        lean_training_passes(model)
     else:
         model = make_model(cfg, venv)
     part = run / "logs" / f"part_{len(sessions):03d}"

@@ -32,7 +32,6 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .. import libm
-from ..libm import inverse_in_order
 from ..params import QuadParams
 from ..rig import Measurement
 from ..sensors import ATTITUDE_SOURCES
@@ -97,11 +96,9 @@ def quad_mixer(params: QuadParams, thrust, torque) -> np.ndarray:
 
 def mix_wrench(wrench: np.ndarray, inverse: np.ndarray) -> np.ndarray:
     """``wrench @ inverse.T`` (rows (T, M_x, M_y, M_z) -> motor thrusts) as elementwise products
-    summed left to right: the same floats on every CPU (a matmul runs BLAS kernels chosen per CPU)."""
-    out = wrench[:, 0:1] * inverse[:, 0]
-    for k in range(1, inverse.shape[1]):
-        out = out + wrench[:, k:k + 1] * inverse[:, k]
-    return out
+    summed left to right (:func:`~splitflyer_env.libm.matmul_in_order`): the same floats on every CPU
+    (a matmul runs BLAS kernels chosen per CPU)."""
+    return libm.matmul_in_order(wrench, inverse.T)
 
 
 _MIXER_CACHE: dict[QuadParams, np.ndarray] = {}
@@ -109,13 +106,13 @@ _MIXER_CACHE: dict[QuadParams, np.ndarray] = {}
 
 def mixer_inverse(params: QuadParams) -> np.ndarray:
     """The inverse of :func:`allocation_matrix` (read-only, cached per params), by Gauss-Jordan
-    elimination in plain floats (:func:`inverse_in_order`): the same floats on every CPU.
+    elimination in plain floats (:func:`~splitflyer_env.libm.inverse_in_order`): the same floats on every CPU.
     ``np.linalg.inv`` runs LAPACK on OpenBLAS kernels picked per CPU, and their roundings differ:
     numpy's OpenBLAS gave this matrix's inverse 1 ulp apart with its Haswell and SkylakeX kernels,
     which moved the paper quadcopter flight by ~1e-14 m (tests/test_estimator.py)."""
     inv = _MIXER_CACHE.get(params)
     if inv is None:
-        inv = inverse_in_order(allocation_matrix(params))
+        inv = libm.inverse_in_order(allocation_matrix(params))
         inv.setflags(write=False)
         _MIXER_CACHE[params] = inv
     return inv

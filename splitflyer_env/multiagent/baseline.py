@@ -41,6 +41,7 @@ from ..controllers.mode import BICOPTER
 from ..controllers.quad import quad_mixer
 from ..controllers.stack import ModuleFlightSoftware
 from ..rig import Measurement
+from ..sensors import yaw_from_rotation
 from ..torque_generation import bicopter_motor_thrusts
 from .core import arming
 
@@ -108,7 +109,7 @@ class BaselinePolicy:
         self.armed[agent] = arming(self.armed[agent], np.array([ref_z]), np.array([ref_z + e_p[0, 2]]),
                                    np.array([self.rest[int(split)]]))
         # the errors are what the laws use: p - p_d = e_p with p_d = 0; the yaw set point follows the yaw
-        yaw = float(libm.arctan2(R[0, 1, 0], R[0, 0, 0]) - libm.arctan2(sw.rot[1, 0], sw.rot[0, 0]))
+        yaw = float(yaw_from_rotation(R[0]) - yaw_from_rotation(sw.rot))
         sw.ground_tick(view, gyro[:, 2], zero, zero, a_d, yaw_d=yaw, armed=self.armed[agent])
         return self._action(sw, split, gyro, psi, R[0])
 

@@ -31,6 +31,7 @@ from ..dynamics import PARALLEL_MIN_WORLDS
 from ..limits import check_integrable
 from ..params import QuadParams, RateConfig
 from ..rig import Measurement
+from ..sensors import yaw_from_rotation
 from ..sim import quat_from_euler
 from ..task import episode
 from ..task._rng import PerWorldNormal
@@ -871,7 +872,7 @@ class MultiAgentTaskCore:
         start = np.stack([self.module_traj[k].takeoff_position() for k in range(N_MODULES)])  # (2, 3)
         pos = (start[None] + self.robot_offset[robots, None, :]).reshape(-1, 3)
         Rm = wl.modules.sim.rotation[rows]
-        yaw = libm.arctan2(Rm[:, 1, 0], Rm[:, 0, 0])
+        yaw = yaw_from_rotation(Rm)
         s_half, c_half = libm.sincos(yaw / 2)
         q = np.stack([c_half, 0 * yaw, 0 * yaw, s_half], axis=1)
         target = np.tile([PLATFORM_SPIN * m.spin_dir for m in self.modules], robots.size)
@@ -919,7 +920,7 @@ class MultiAgentTaskCore:
         robots = np.flatnonzero(ready)
         wl.dock(robots)
         Rq = wl.quad.sim.rotation[robots]
-        self.dock_yaw[robots] = libm.arctan2(Rq[:, 1, 0], Rq[:, 0, 0])
+        self.dock_yaw[robots] = yaw_from_rotation(Rq)
         for sw in self.software:
             sw.dock(robots)
         self.dock_done_t[robots] = self.time[robots]
