@@ -45,6 +45,18 @@ from .envs.vector import _STEP_BOOL_KEYS, _STEP_FLOAT_KEYS, SplitFlyerVectorEnv
 _INFO_KEYS = tuple(k for k, _ in _STEP_FLOAT_KEYS) + ("time",) + tuple(k for k, _ in _STEP_BOOL_KEYS)
 
 
+def _info_dicts(rows) -> list[dict[str, Any]]:
+    """One info dict per world from the rows of the step's info columns (in ``_INFO_KEYS`` order),
+    written as a dict display: half the cost of ``dict(zip(_INFO_KEYS, row))`` (58 against 114 us
+    at 128 worlds), a tenth of a training rollout step's wrappers."""
+    return [{"reward_tracking": a, "reward_effort": b, "reward_tilt": c, "position_error": d, "time": t,
+             "crashed": e, "out_of_arena": f, "flipped": g, "nonfinite": h} for a, b, c, d, t, e, f, g, h in rows]
+
+
+# the display's keys are the columns', in order: column k lands under _INFO_KEYS[k]
+assert list(_info_dicts([range(len(_INFO_KEYS))])[0].items()) == list(zip(_INFO_KEYS, range(len(_INFO_KEYS))))
+
+
 class SplitFlyerSB3VecEnv(VecEnv):
     """An SB3 ``VecEnv`` over a native SplitFlyer vector env (see the module docstring)."""
 
@@ -108,7 +120,7 @@ class SplitFlyerSB3VecEnv(VecEnv):
         cols = [info.get(k) for k in _INFO_KEYS]  # absent when every world ended this step
         # each column to Python values once (tolist: the values .item() gives, one call per key)
         infos: list[dict[str, Any]] = ([None] * self.num_envs if cols[0] is None else
-                                       [dict(zip(_INFO_KEYS, row)) for row in zip(*(c.tolist() for c in cols))])
+                                       _info_dicts(zip(*[c.tolist() for c in cols])))
         final = info.get("final_info")
         for i in np.flatnonzero(dones).tolist():
             d = {k: final[k][i].item() for k in _INFO_KEYS}

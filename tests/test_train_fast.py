@@ -203,6 +203,26 @@ def test_fast_tanh_is_tanh_and_its_gradient():
     torch.testing.assert_close(xg.grad, 1.0 - torch.tanh(xg.detach()) ** 2)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_fast_tanh_formula_is_the_scalar_formulas_floats(dtype):
+    """_sigmoid_tanh's additions and tensor 1 give torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+    bit for bit, on 2 M random bit patterns and the special values (the trained models' floats);
+    negative control: 2 sigmoid(2x) - 1 written as s + (s - 1) rounds twice and differs."""
+    from train.activations import _sigmoid_tanh
+
+    g = torch.Generator().manual_seed(0)
+    ints = torch.int32 if dtype == torch.float32 else torch.int64
+    info = torch.iinfo(ints)
+    x = torch.randint(info.min, info.max, (2_000_000,), dtype=torch.int64, generator=g).to(ints).view(dtype)
+    special = torch.tensor([0.0, -0.0, float("inf"), -float("inf"), float("nan"), 1e-30, -1e-30, 0.25, -3.0], dtype=dtype)
+    x = torch.cat([x, special, torch.randn(100_000, generator=g, dtype=dtype) * 4])
+    want = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+    got = _sigmoid_tanh(x)
+    assert got.dtype == dtype and torch.equal(got.view(ints), want.view(ints))
+    s = torch.sigmoid(x * 2.0)
+    assert not torch.equal((s + (s - 1.0)).view(ints), want.view(ints))
+
+
 def test_fast_tanh_without_a_graph_is_the_functions_floats():
     """Under no_grad (the rollout pass) FastTanh skips the autograd Function: the same floats; with
     a graph it records the Function (tanh's backward), also on an input that needs no gradient."""

@@ -83,21 +83,29 @@ def make_env(cfg: TrainConfig, seed: int | None = None):
     if cfg.frame_stack > 1:
         from stable_baselines3.common.vec_env import VecFrameStack
 
-        venv = VecFrameStack(venv, n_stack=cfg.frame_stack)
+        from .lean_vec import LeanVecFrameStack, lean_applies
+
+        stack = LeanVecFrameStack if lean_applies(venv.observation_space) else VecFrameStack  # SB3's floats either way
+        venv = stack(venv, n_stack=cfg.frame_stack)
     return venv
 
 
 def wrap_normalize(cfg: TrainConfig, venv, stats: Path | None = None):
+    """``venv`` in a training ``VecNormalize`` (``stats``: one saved before, on resume); the lean
+    one of :mod:`train.lean_vec` (SB3's floats, saved as SB3's) where it applies."""
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from .lean_vec import LeanVecNormalize, as_lean, lean_applies
 
     if not (cfg.normalize_obs or cfg.normalize_reward):
         return venv
     if stats is not None:
-        vn = VecNormalize.load(str(stats), venv)
+        vn = as_lean(VecNormalize.load(str(stats), venv))
         vn.training = True
         return vn
-    return VecNormalize(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward and cfg.algo == "ppo",
-                        gamma=cfg.gamma)
+    cls = LeanVecNormalize if lean_applies(venv.observation_space) else VecNormalize
+    return cls(venv, norm_obs=cfg.normalize_obs, norm_reward=cfg.normalize_reward and cfg.algo == "ppo",
+               gamma=cfg.gamma)
 
 
 # --------------------------------------------------------------------------- model
