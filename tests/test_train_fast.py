@@ -70,6 +70,54 @@ def test_lean_forward_follows_training_and_copies():
     assert torch.allclose(a, torch.full_like(a, 0.5)) and torch.allclose(b, torch.full_like(b, -0.5))
 
 
+@pytest.mark.parametrize("where", ["layer", "action_net", "global"])
+def test_lean_passes_keep_module_hooks(where):
+    """The lean passes call the layers' forward directly only where nn.Module.__call__ would:
+    with a forward hook on a layer, on the action head or registered globally, the hook runs
+    (and edits the output, as it may) on both passes, as through SB3's own."""
+    from torch.nn.modules.module import register_module_forward_hook
+
+    sb3 = _policy()
+    lean = copy.deepcopy(sb3)
+    assert lean_gaussian_passes(lean)
+    calls = []
+
+    def hook(module, args, out):
+        if isinstance(module, torch.nn.Linear) and out.shape[-1] == 2:
+            calls.append(1)
+            return out + 1.0
+        return None
+
+    handles = []
+    for pol in (sb3, lean):
+        if where == "layer":
+            handles.append(pol.mlp_extractor.policy_net[2].register_forward_hook(lambda m, a, o: calls.append(1) or o * 2))
+        elif where == "action_net":
+            handles.append(pol.action_net.register_forward_hook(hook))
+    if where == "global":
+        handles.append(register_module_forward_hook(hook))
+    try:
+        obs = torch.randn(16, 104)
+        with torch.no_grad():
+            torch.manual_seed(3)
+            want = sb3(obs)
+            n_sb3 = len(calls)
+            torch.manual_seed(3)
+            got = lean(obs)
+        assert n_sb3 > 0 and len(calls) == 2 * n_sb3
+        for w, g in zip(want, got):
+            assert torch.equal(w, g)
+        acts = torch.randn(16, 2)
+        for w, g in zip(sb3.evaluate_actions(obs, acts), lean.evaluate_actions(obs, acts)):
+            assert torch.equal(w, g)
+    finally:
+        for h in handles:
+            h.remove()
+    with torch.no_grad():  # negative control: without the hooks the outputs are others
+        torch.manual_seed(3)
+        assert not torch.equal(lean(obs)[0], want[0])
+
+
 def test_lean_forward_leaves_other_policies():
     from train.mappo import CentralCriticPolicy
 

@@ -190,11 +190,53 @@ def lean_gaussian_passes(policy) -> bool:
     return True
 
 
+def _forwards_directly(modules) -> bool:
+    """Whether ``nn.Module.__call__`` would call each of ``modules``' ``forward`` straight away (its
+    fast path: no hook on the module, none global, no tracing, not compiled)."""
+    import torch as _torch
+    from torch.nn.modules import module as _nn_module
+
+    if (_nn_module._global_forward_hooks or _nn_module._global_forward_pre_hooks
+            or _nn_module._global_backward_hooks or _nn_module._global_backward_pre_hooks
+            or _torch._C._get_tracing_state()):
+        return False
+    for m in modules:
+        if m._forward_hooks or m._forward_pre_hooks or m._backward_hooks or m._backward_pre_hooks \
+                or m._compiled_call_impl is not None:
+            return False
+    return True
+
+
+def _latents_values(self, obs):
+    """SB3's ``mlp_extractor(extract_features(obs))`` and ``value_net`` of its critic latent. For
+    SB3's own ``MlpExtractor`` of two ``nn.Sequential`` s, where ``nn.Module.__call__`` would
+    call each module's ``forward`` directly, the layers' ``forward`` s are called in the same
+    order (actor, then critic, then the value head), skipping ``__call__``'s checks and
+    ``nn.Module.__getattr__`` (the submodules read from ``_modules``): ~15 module calls a pass,
+    ~10 % of the rollout's per-step pass at 128 worlds."""
+    from stable_baselines3.common.torch_layers import MlpExtractor as _MlpExtractor
+    from torch.nn import Sequential as _Sequential
+
+    ext = self._modules["mlp_extractor"]
+    sub = ext._modules
+    pi_net, vf_net, head = sub.get("policy_net"), sub.get("value_net"), self._modules["value_net"]
+    if type(ext) is _MlpExtractor and type(pi_net) is _Sequential and type(vf_net) is _Sequential:
+        pi_layers, vf_layers = tuple(pi_net._modules.values()), tuple(vf_net._modules.values())
+        if _forwards_directly((ext, pi_net, vf_net, head) + pi_layers + vf_layers):
+            latent_pi = latent_vf = self.extract_features(obs)
+            for m in pi_layers:
+                latent_pi = m.forward(latent_pi)
+            for m in vf_layers:
+                latent_vf = m.forward(latent_vf)
+            return latent_pi, latent_vf, head.forward(latent_vf)
+    latent_pi, latent_vf = ext(self.extract_features(obs))
+    return latent_pi, latent_vf, head(latent_vf)
+
+
 def _lean_forward(self, obs, deterministic: bool = False):
     import torch
 
-    latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
-    values = self.value_net(latent_vf)
+    latent_pi, latent_vf, values = _latents_values(self, obs)
     mean, std = _gaussian(self, latent_pi)
     actions = mean if deterministic else torch.normal(mean, std)  # Normal.sample
     return actions.reshape((-1, *self.action_space.shape)), values, _log_prob(actions, mean, std)
@@ -203,10 +245,9 @@ def _lean_forward(self, obs, deterministic: bool = False):
 def _lean_evaluate_actions(self, obs, actions):
     import torch
 
-    latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs))
+    latent_pi, latent_vf, values = _latents_values(self, obs)
     mean, std = _gaussian(self, latent_pi)
     log_prob = _log_prob(actions, mean, std)
-    values = self.value_net(latent_vf)
     entropy = (_HALF_LOG_2PI_E + torch.log(std)).sum(dim=1)  # Normal.entropy
     return values, log_prob, entropy
 
@@ -215,7 +256,8 @@ def _gaussian(self, latent_pi):
     """DiagGaussianDistribution.proba_distribution's mean and spread."""
     import torch
 
-    mean = self.action_net(latent_pi)
+    net = self._modules["action_net"]
+    mean = net.forward(latent_pi) if _forwards_directly((net,)) else net(latent_pi)
     return mean, torch.ones_like(mean) * self.log_std.exp()
 
 
