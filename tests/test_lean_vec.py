@@ -166,8 +166,12 @@ def test_saved_statistics_are_a_plain_vecnormalize(tmp_path):
     sb3, lean = _pair(16, seed=13)
     _run_side_by_side(sb3, lean, 10)
     lean.save(tmp_path / "vn.pkl")
+    sb3.save(tmp_path / "sb3.pkl")
     raw = pickle.loads((tmp_path / "vn.pkl").read_bytes())
-    assert type(raw) is VecNormalize  # no train.lean_vec needed to load it
+    assert type(raw) is VecNormalize and type(lean) is LeanVecNormalize  # no train.lean_vec needed to load it
+    # the bytes SB3 writes for the same statistics (the wrapped envs' names are not in the pickle)
+    assert (tmp_path / "vn.pkl").read_bytes() == (tmp_path / "sb3.pkl").read_bytes()
+    assert type(pickle.loads(pickle.dumps(lean))) is VecNormalize  # any other pickle too
     loaded = VecNormalize.load(str(tmp_path / "vn.pkl"), LeanVecFrameStack(_Stream(16, seed=13), 4))
     assert type(loaded) is VecNormalize
     assert _same(loaded.obs_rms.mean, lean.obs_rms.mean) and _same(loaded.ret_rms.var, lean.ret_rms.var)

@@ -155,8 +155,16 @@ class LeanVecNormalize(VecNormalize):
         self.returns[dones] = 0
         return out, rewards, dones, infos
 
+    def save(self, save_path) -> None:
+        """SB3's ``save`` (checkpoints call it) as the plain class: the same pickle bytes SB3 writes."""
+        self.__class__ = VecNormalize
+        try:
+            VecNormalize.save(self, save_path)
+        finally:
+            self.__class__ = LeanVecNormalize
+
     def __reduce_ex__(self, protocol):
-        # a plain VecNormalize's pickle (its __getstate__ drops the env): the statistics load without train
+        # any other pickle or copy as a plain VecNormalize (its __getstate__ drops the env): loads without train
         return object.__new__, (VecNormalize,), self.__getstate__()
 
 
