@@ -89,7 +89,9 @@ def _run_side_by_side(sb3, lean, steps):
                 assert _same(wi["terminal_observation"], gi["terminal_observation"])
         for a, b in ((sb3.obs_rms, lean.obs_rms), (sb3.ret_rms, lean.ret_rms)):
             assert _same(a.mean, b.mean) and _same(a.var, b.var) and a.count == b.count
-            assert type(a.count) is type(b.count)
+            assert type(a.count) is type(b.count) and type(a.mean) is type(b.mean)
+            # numpy's own dtype object (a numba-made array carries another: a pickle's bytes would differ)
+            assert np.asarray(b.mean).dtype is np.asarray(a.mean).dtype
         assert _same(sb3.returns, lean.returns) and _same(sb3.old_obs, lean.old_obs)
         if isinstance(sb3.venv, VecFrameStack):
             assert _same(sb3.venv.stacked_obs.stacked_obs, lean.venv.stacked_obs.stacked_obs)
@@ -111,7 +113,8 @@ def test_lean_moments_are_not_a_float64_mean():
     obs = env.reset()
     mean, var, count = np.zeros(26), np.ones(26), 1e-4
     out = np.empty_like(obs)
-    got_mean, got_var, _ = _update_normalize(obs, mean, var, count, 1e-8, 10.0, out)
+    got_mean, got_var = np.empty(26), np.empty(26)
+    _update_normalize(obs, mean, var, count, 1e-8, 10.0, got_mean, got_var, out)
     f64 = obs.astype(np.float64)
     delta = f64.mean(axis=0) - mean
     plain_mean = mean + delta * 128 / (count + 128)

@@ -75,7 +75,7 @@ class LeanVecFrameStack(VecFrameStack):
 
 
 @jit()
-def _update_normalize(obs, mean, var, count, epsilon, clip_obs, out):
+def _update_normalize(obs, mean, var, count, epsilon, clip_obs, new_mean, new_var, out):
     """``RunningMeanStd.update(obs)`` then ``VecNormalize._normalize_obs(obs)`` cast to float32,
     numpy's operations in numpy's order and types: ``np.mean`` / ``np.var`` of a float32
     ``(n, d)`` array along axis 0 sum the rows in order in float32 and divide in float64 (an
@@ -99,8 +99,6 @@ def _update_normalize(obs, mean, var, count, epsilon, clip_obs, out):
             x = obs[i, j] - mean32[j]
             s[j] += x * x
     tot = count + n
-    new_mean = np.empty(d)
-    new_var = np.empty(d)
     scale = np.empty(d)
     for j in range(d):
         var32 = np.float32(np.float64(s[j]) / n)
@@ -117,7 +115,7 @@ def _update_normalize(obs, mean, var, count, epsilon, clip_obs, out):
             if v > clip_obs:
                 v = clip_obs
             out[i, j] = np.float32(v)
-    return new_mean, new_var, n + count
+    return n + count
 
 
 class LeanVecNormalize(VecNormalize):
@@ -142,8 +140,10 @@ class LeanVecNormalize(VecNormalize):
         rms = self.obs_rms
         if _rows(obs, self.num_envs, self.observation_space.shape[0]):
             out = np.empty(obs.shape, np.float32)
-            rms.mean, rms.var, rms.count = _update_normalize(obs, rms.mean, rms.var, float(rms.count),
-                                                             float(self.epsilon), float(self.clip_obs), out)
+            mean, var = np.empty(obs.shape[1]), np.empty(obs.shape[1])  # new arrays, as SB3's update makes
+            rms.count = _update_normalize(obs, rms.mean, rms.var, float(rms.count), float(self.epsilon),
+                                          float(self.clip_obs), mean, var, out)
+            rms.mean, rms.var = mean, var
         else:  # SB3's own two calls
             rms.update(obs)
             out = self.normalize_obs(obs)
