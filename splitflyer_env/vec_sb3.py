@@ -48,7 +48,7 @@ _INFO_KEYS = tuple(k for k, _ in _STEP_FLOAT_KEYS) + ("time",) + tuple(k for k, 
 def _info_dicts(rows) -> list[dict[str, Any]]:
     """One info dict per world from the rows of the step's info columns (in ``_INFO_KEYS`` order),
     written as a dict display: half the cost of ``dict(zip(_INFO_KEYS, row))`` (58 against 114 us
-    at 128 worlds), a tenth of a training rollout step's wrappers."""
+    at 128 worlds, every training rollout step)."""
     return [{"reward_tracking": a, "reward_effort": b, "reward_tilt": c, "position_error": d, "time": t,
              "crashed": e, "out_of_arena": f, "flipped": g, "nonfinite": h} for a, b, c, d, t, e, f, g, h in rows]
 

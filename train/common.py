@@ -174,7 +174,8 @@ def lean_gaussian_passes(policy) -> bool:
     arguments costs about a quarter of the rollout pass at 64 worlds, and a few small ops per
     minibatch. The same ops in the same order (``Normal.sample`` / ``log_prob`` / ``entropy``,
     summed over the action dims), so actions, values, log-probabilities, entropies and their
-    gradients are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py).
+    gradients are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py); the
+    layers are called as ``nn.Module.__call__`` would call them (:func:`_latents_values`).
     ``predict`` keeps SB3's own code. Returns whether it applied (other policies, e.g. MAPPO's
     central critic, keep their passes)."""
     from stable_baselines3.common.distributions import DiagGaussianDistribution

@@ -11,7 +11,8 @@ types, so observations, rewards, infos and statistics are SB3's bit for bit
 1-D ``Box`` observation (stacked on its last axis) and ``VecNormalize`` in training mode over
 all of it; anything else is SB3's own code.
 
-A :class:`LeanVecNormalize` pickles as a plain ``VecNormalize`` (``save`` / checkpoints), so the
+A :class:`LeanVecNormalize` saves as a plain ``VecNormalize``: ``save`` (what checkpoints call)
+writes the bytes SB3's would, and any other pickle or copy is of the plain class, so the
 statistics a run saves load without this package.
 """
 
@@ -80,7 +81,9 @@ def _update_normalize(obs, mean, var, count, epsilon, clip_obs, new_mean, new_va
     numpy's operations in numpy's order and types: ``np.mean`` / ``np.var`` of a float32
     ``(n, d)`` array along axis 0 sum the rows in order in float32 and divide in float64 (an
     ``intp`` count), rounded to float32; the moments combine in float64 except ``var * n``
-    (float32 times a Python int stays float32). Returns the new (mean, var, count)."""
+    (float32 times a Python int stays float32). The new statistics go to ``new_mean`` /
+    ``new_var``, allocated by the caller (numpy's own float64 dtype object: a numba-made array
+    carries another, and a pickle of it then has other bytes); returns the new count."""
     n, d = obs.shape
     fn = np.float32(n)
     # rows in the outer loop, as numpy's axis-0 reduction runs (and each row's adds vectorise)
