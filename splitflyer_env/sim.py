@@ -25,6 +25,7 @@ from .params import (
     QuadParams,
     check_physical_inertia,
 )
+from .sensors import yaw_from_rotation  # sensors imports libm, dynamics and task._rng only: no cycle
 
 VehicleParams = BicopterParams | QuadParams
 
@@ -98,8 +99,14 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
     """Yaw psi: the angle from x_w to the body x axis projected on the horizontal plane (paper)."""
-    R = quat_to_rot(q)
-    return libm.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return yaw_from_rotation(quat_to_rot(q))
+
+
+def yaw_quaternion(psi: np.ndarray) -> np.ndarray:
+    """(N, 4) the level attitude of yaw ``psi`` (N,): (cos psi/2, 0, 0, sin psi/2), its zeros
+    ``0 * psi`` (a NaN yaw stays NaN in every component)."""
+    s, c = libm.sincos(psi / 2)
+    return np.stack([c, 0 * psi, 0 * psi, s], axis=1)
 
 
 def pack_params(params: VehicleParams) -> np.ndarray:
@@ -382,7 +389,7 @@ class Simulator(KeepsArrayViews):
         if np.any(plat):
             pidx = idx[plat]
             psi = yaw_of(self.state[pidx, 6:10])
-            self.state[pidx, 6:10] = np.stack([libm.cos(psi / 2), 0 * psi, 0 * psi, libm.sin(psi / 2)], 1)
+            self.state[pidx, 6:10] = yaw_quaternion(psi)
             self.state[pidx, 3:6] = 0.0
             self.state[pidx, 10:12] = 0.0
         self._diag[idx] = 0.0

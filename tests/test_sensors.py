@@ -182,3 +182,18 @@ def test_measuring_some_worlds_equals_those_rows_of_a_full_measure():
     # a world measured twice in one tick advances only its own delay line
     b.measure([2])
     assert b.measure([0]).position.shape == (1, 3)
+
+
+def test_yaw_quaternion_is_the_level_attitude_of_that_yaw():
+    """sim.yaw_quaternion: unit, level (body z = world z), its yaw (sim.yaw_of) the input wrapped to
+    (-pi, pi]; a NaN yaw gives NaN in every component. Negative control: another yaw reads back other."""
+    from splitflyer_env.sim import quat_to_rot, yaw_quaternion
+
+    psi = np.concatenate([np.linspace(-3.1, 3.1, 41), [5.0, -7.5]])
+    q = yaw_quaternion(psi)
+    assert q.shape == (psi.size, 4)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(quat_to_rot(q)[:, :, 2], np.tile([0.0, 0.0, 1.0], (psi.size, 1)), atol=1e-15)
+    np.testing.assert_allclose(yaw_of(q), np.angle(np.exp(1j * psi)), rtol=0, atol=1e-12)
+    assert not np.allclose(yaw_of(yaw_quaternion(psi + 0.1)), np.angle(np.exp(1j * psi)), atol=1e-3)
+    assert np.isnan(yaw_quaternion(np.array([np.nan]))).all()

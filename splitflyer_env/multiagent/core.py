@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import libm
 from .._args import Arg, table
 from .._jit import entry_point
 from .._snapshot import capture, restore
@@ -32,7 +31,7 @@ from ..limits import check_integrable
 from ..params import QuadParams, RateConfig
 from ..rig import Measurement
 from ..sensors import yaw_from_rotation
-from ..sim import quat_from_euler
+from ..sim import quat_from_euler, yaw_quaternion
 from ..task import episode
 from ..task._rng import PerWorldNormal
 from ..task.config import ARGS, MAX_ARENA, ModuleTaskConfig, parse_episode_steps, parse_module_task
@@ -872,9 +871,7 @@ class MultiAgentTaskCore:
         start = np.stack([self.module_traj[k].takeoff_position() for k in range(N_MODULES)])  # (2, 3)
         pos = (start[None] + self.robot_offset[robots, None, :]).reshape(-1, 3)
         Rm = wl.modules.sim.rotation[rows]
-        yaw = yaw_from_rotation(Rm)
-        s_half, c_half = libm.sincos(yaw / 2)
-        q = np.stack([c_half, 0 * yaw, 0 * yaw, s_half], axis=1)
+        q = yaw_quaternion(yaw_from_rotation(Rm))
         target = np.tile([PLATFORM_SPIN * m.spin_dir for m in self.modules], robots.size)
         with self.module_noise.resetting(rows):
             wl.place_modules(robots, position=pos, quaternion=q, on_platform=True, platform_target=target)
