@@ -302,6 +302,12 @@ class FlightRig:
             idx = self.sim._index(worlds)
             self.sim.external_force[idx] = self.sim.mass[idx, None] * accel
 
+    def _boards_yaw(self, yaw: np.ndarray) -> np.ndarray:
+        """(k, n_boards) each board's yaw from the body's (k,): plus its mounting yaw, wrapped to
+        (-pi, pi] where that is not 0 (a board yaw 0 adds exactly nothing and is left unwrapped)."""
+        psi = yaw[:, None] + self.board_yaw[None, :]
+        return np.where(self.board_yaw == 0.0, psi, libm.wrap_angle(psi)) if self._board_yawed else psi
+
     def reset(self, worlds=None, **state) -> None:
         """Reset the selected worlds' physics (kwargs of :meth:`Simulator.reset`) and sensors.
 
@@ -311,21 +317,17 @@ class FlightRig:
         idx = self.sim._index(worlds)
         streams = self._streams_of(idx)
         if streams is not None and not self._onboard_att:
-            # one compiled pass (the same floats as below; the yaw's arctan2 stays numpy's)
+            # one compiled pass (the same floats as below; the yaw from the rotation it writes)
             rows = np.ascontiguousarray(idx, dtype=np.int64)
             k = rows.shape[0]
             rot = np.empty((k, 3, 3))  # (the yaw's two entries, strided as yaw_from_rotation reads them)
             sensor_models.reset_boards(rows, self.sim.state, self._sp, streams, np.empty((k, self.n_imu, 3)),
                                        self._bias, self._gyro, self._fresh, self._vel, rot)
-            psi = yaw_from_rotation(rot)[:, None] + self.board_yaw[None, :]  # board yaw 0 adds exactly nothing
-            self._psi[idx] = np.where(self.board_yaw == 0.0, psi, libm.wrap_angle(psi)) if self._board_yawed \
-                else psi
+            self._psi[idx] = self._boards_yaw(yaw_from_rotation(rot))
             return
         std = self._sp[idx, sensor_models.SP_BIAS_STD]
         self._bias[idx] = std[:, None, None] * self.rng.standard_normal((len(idx), self.n_imu, 3))
-        yaw = yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx]))
-        psi = yaw[:, None] + self.board_yaw[None, :]  # board yaw 0 adds exactly nothing
-        self._psi[idx] = np.where(self.board_yaw == 0.0, psi, libm.wrap_angle(psi))
+        self._psi[idx] = self._boards_yaw(yaw_from_rotation(quat_to_rot(self.sim.quaternion[idx])))
         self._fresh[idx] = 1
         self._vel[idx] = 0.0
         # the boards' first gyro sample (before any on-board tick): true rates + bias, clipped
