@@ -175,7 +175,7 @@ def lean_gaussian_passes(policy) -> bool:
     minibatch. The same ops in the same order (``Normal.sample`` / ``log_prob`` / ``entropy``,
     summed over the action dims), so actions, values, log-probabilities, entropies and their
     gradients are SB3's bit for bit for the same torch RNG state (tests/test_train_fast.py); the
-    layers are called as ``nn.Module.__call__`` would call them (:func:`_latents_values`).
+    layers are called as ``nn.Module.__call__`` would call them (:func:`_gaussian_values`).
     ``predict`` keeps SB3's own code. Returns whether it applied (other policies, e.g. MAPPO's
     central critic, keep their passes)."""
     from stable_baselines3.common.distributions import DiagGaussianDistribution
@@ -208,37 +208,43 @@ def _forwards_directly(modules) -> bool:
     return True
 
 
-def _latents_values(self, obs):
-    """SB3's ``mlp_extractor(extract_features(obs))`` and ``value_net`` of its critic latent. For
-    SB3's own ``MlpExtractor`` of two ``nn.Sequential`` s, where ``nn.Module.__call__`` would
-    call each module's ``forward`` directly, the layers' ``forward`` s are called in the same
-    order (actor, then critic, then the value head), skipping ``__call__``'s checks and
-    ``nn.Module.__getattr__`` (the submodules read from ``_modules``): ~15 module calls a pass,
-    ~10 % of the rollout's per-step pass at 128 worlds."""
+def _gaussian_values(self, obs):
+    """The Gaussian's mean and spread (``DiagGaussianDistribution.proba_distribution``) and the
+    values of ``obs``: SB3's ``mlp_extractor(extract_features(obs))``, ``action_net`` and
+    ``value_net``. For SB3's own ``MlpExtractor`` of two ``nn.Sequential`` s, where
+    ``nn.Module.__call__`` would call each module's ``forward`` directly (one check over all of
+    them), the layers' ``forward`` s are called in the same order (actor, critic, then the two
+    heads), skipping ``__call__``'s checks and ``nn.Module.__getattr__`` (the submodules read
+    from ``_modules``): ~15 module calls a pass, ~10 % of the rollout's per-step pass at 128
+    worlds."""
+    import torch
     from stable_baselines3.common.torch_layers import MlpExtractor as _MlpExtractor
     from torch.nn import Sequential as _Sequential
 
-    ext = self._modules["mlp_extractor"]
-    sub = ext._modules
-    pi_net, vf_net, head = sub.get("policy_net"), sub.get("value_net"), self._modules["value_net"]
+    mods = self._modules
+    ext, action_net, value_net = mods["mlp_extractor"], mods["action_net"], mods["value_net"]
+    pi_net, vf_net = ext._modules.get("policy_net"), ext._modules.get("value_net")
+    direct = False
     if type(ext) is _MlpExtractor and type(pi_net) is _Sequential and type(vf_net) is _Sequential:
         pi_layers, vf_layers = tuple(pi_net._modules.values()), tuple(vf_net._modules.values())
-        if _forwards_directly((ext, pi_net, vf_net, head) + pi_layers + vf_layers):
-            latent_pi = latent_vf = self.extract_features(obs)
-            for m in pi_layers:
-                latent_pi = m.forward(latent_pi)
-            for m in vf_layers:
-                latent_vf = m.forward(latent_vf)
-            return latent_pi, latent_vf, head.forward(latent_vf)
-    latent_pi, latent_vf = ext(self.extract_features(obs))
-    return latent_pi, latent_vf, head(latent_vf)
+        direct = _forwards_directly((ext, pi_net, vf_net, action_net, value_net) + pi_layers + vf_layers)
+    if direct:
+        latent_pi = latent_vf = self.extract_features(obs)
+        for m in pi_layers:
+            latent_pi = m.forward(latent_pi)
+        for m in vf_layers:
+            latent_vf = m.forward(latent_vf)
+        mean, values = action_net.forward(latent_pi), value_net.forward(latent_vf)
+    else:
+        latent_pi, latent_vf = ext(self.extract_features(obs))
+        mean, values = action_net(latent_pi), value_net(latent_vf)
+    return mean, torch.ones_like(mean) * self.log_std.exp(), values
 
 
 def _lean_forward(self, obs, deterministic: bool = False):
     import torch
 
-    latent_pi, latent_vf, values = _latents_values(self, obs)
-    mean, std = _gaussian(self, latent_pi)
+    mean, std, values = _gaussian_values(self, obs)
     actions = mean if deterministic else torch.normal(mean, std)  # Normal.sample
     return actions.reshape((-1, *self.action_space.shape)), values, _log_prob(actions, mean, std)
 
@@ -246,20 +252,10 @@ def _lean_forward(self, obs, deterministic: bool = False):
 def _lean_evaluate_actions(self, obs, actions):
     import torch
 
-    latent_pi, latent_vf, values = _latents_values(self, obs)
-    mean, std = _gaussian(self, latent_pi)
+    mean, std, values = _gaussian_values(self, obs)
     log_prob = _log_prob(actions, mean, std)
     entropy = (_HALF_LOG_2PI_E + torch.log(std)).sum(dim=1)  # Normal.entropy
     return values, log_prob, entropy
-
-
-def _gaussian(self, latent_pi):
-    """DiagGaussianDistribution.proba_distribution's mean and spread."""
-    import torch
-
-    net = self._modules["action_net"]
-    mean = net.forward(latent_pi) if _forwards_directly((net,)) else net(latent_pi)
-    return mean, torch.ones_like(mean) * self.log_std.exp()
 
 
 def _log_prob(actions, mean, std):
