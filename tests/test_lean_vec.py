@@ -35,7 +35,7 @@ class _Stream(VecEnv):
         return self._obs()
 
     def step_async(self, actions):
-        pass
+        """Nothing to send: step_wait draws the step (the actions do not matter here)."""
 
     def step_wait(self):
         obs = self._obs()
@@ -48,13 +48,13 @@ class _Stream(VecEnv):
         return obs, rewards, dones, infos
 
     def close(self):
-        pass
+        """Nothing to release."""
 
     def get_attr(self, attr_name, indices=None):
         return [None] * self.num_envs
 
     def set_attr(self, attr_name, value, indices=None):
-        pass
+        """No attributes to set (VecEnv's abstract method; the wrappers never call it)."""
 
     def env_method(self, method_name, *args, indices=None, **kwargs):
         return [None] * self.num_envs
